@@ -1,0 +1,34 @@
+# Every target creates or reuses .venv itself.
+PYTHON ?= python3
+VENV := .venv
+BIN := $(VENV)/bin
+STAMP := $(VENV)/.installed
+
+.PHONY: sim test bench lint format clean
+
+$(STAMP): pyproject.toml
+	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet --upgrade pip
+	$(BIN)/python -m pip install --quiet -e '.[dev]'
+	touch $(STAMP)
+
+sim: $(STAMP)
+	$(BIN)/balancebot sim
+
+test: $(STAMP)
+	$(BIN)/python -m pytest -n 2 -q
+
+bench: $(STAMP)
+	$(BIN)/balancebot bench
+	$(BIN)/balancebot bench --sim
+
+lint: $(STAMP)
+	$(BIN)/ruff check balancebot tests
+	$(BIN)/ruff format --check balancebot tests
+
+format: $(STAMP)
+	$(BIN)/ruff format balancebot tests
+	$(BIN)/ruff check --fix balancebot tests
+
+clean:
+	rm -rf $(VENV) .pytest_cache .hypothesis

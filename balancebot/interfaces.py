@@ -1,0 +1,121 @@
+"""Typed, frozen records passed between the loop's stages, and the roles the loop talks to.
+
+Frames: W = world (z up, x = the way the person faces), S = F/T sensor, F = feet frame
+(origin midway between the ankles on the floor, x forward, z up). Units SI.
+"""
+
+from __future__ import annotations
+
+import enum
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+
+
+class DzState(enum.IntEnum):
+    """Where the CoP is relative to the deadband zone (DESIGN §2.1)."""
+
+    STABLE = 0  # inside the DZ
+    BORDER = 1  # condition {1}: the tick the CoP reaches the DZ border
+    OUTSIDE = 2  # condition {2}: outside the DZ
+
+
+@dataclass(frozen=True)
+class HumanSample:
+    """One merged mocap sample, world frame W, metres.
+
+    ``t`` is the arrival time on the loop clock [s]; ``counter`` the sender's sample counter.
+    Foot poses are the MVN foot segments (origin at the ankle joint, x along the foot).
+    """
+
+    t: float
+    counter: int
+    com_W: np.ndarray  # (3,) m
+    T_W_foot_left: np.ndarray  # (4, 4)
+    T_W_foot_right: np.ndarray  # (4, 4)
+    com_vel_W: np.ndarray | None = None  # (3,) m/s, when the stream carries it
+    elbow_rad: float | None = None  # elbow flexion of the arm holding the handle
+
+
+@dataclass(frozen=True)
+class WrenchReading:
+    """Raw F/T reading in the sensor frame S: ``[f (N); tau (N·m)]`` as the sensor reports it."""
+
+    t: float
+    counter: int
+    wrench_S: np.ndarray  # (6,)
+
+
+@dataclass(frozen=True)
+class RobotState:
+    """Measured joint state: q (9) = base_x [m], base_y [m], base_yaw [rad], 6 arm joints [rad]."""
+
+    t: float
+    q: np.ndarray  # (9,)
+    qd: np.ndarray  # (9,)
+
+
+@dataclass(frozen=True)
+class BalanceState:
+    """Balance estimate in W (DESIGN §2.1). Polygons are (N, 2) counter-clockwise, metres."""
+
+    t: float
+    cop_W: np.ndarray  # (2,) CoP estimate: ground projection of the CoM (or the XCoM)
+    support_W: np.ndarray  # (N, 2) support polygon
+    dz_W: np.ndarray  # (M, 2) deadband zone in W
+    state: DzState
+    distance_out_m: float  # signed distance to the DZ border, > 0 outside
+    edge_W: tuple[np.ndarray, np.ndarray] | None  # DZ edge crossed (a, b), set from {1} on
+    fresh: bool  # False when the mocap is stale: no new assistance decision
+
+
+@dataclass(frozen=True)
+class Setpoint:
+    """Admittance reference from the strategy (DESIGN §2.2).
+
+    ``M = H diag(m_p) Hᵀ`` etc. with ``H = diag(R_WP, R_WP)``; entries 0–2 translational
+    (kg, N·s/m, N/m), 3–5 rotational (kg·m², N·m·s/rad, N·m/rad).
+    """
+
+    T_W_ref: np.ndarray  # (4, 4)
+    R_WP: np.ndarray  # (3, 3) principal frame, columns p1 p2 p3
+    m_p: np.ndarray  # (6,)
+    d_p: np.ndarray  # (6,)
+    k_p: np.ndarray  # (6,)
+    wrench_extra_W: np.ndarray | None = None  # (6,) added force field (HWA wall), N and N·m
+
+
+@dataclass(frozen=True)
+class Target:
+    """Desired handle pose and twist in W from the admittance: ``x_d``, ``ẋ_d = [v; ω]``."""
+
+    T_W_d: np.ndarray  # (4, 4)
+    twist_W: np.ndarray  # (6,)
+
+
+class MocapSource(Protocol):
+    def latest(self) -> HumanSample | None:
+        """Newest complete sample, or None when nothing new arrived."""
+
+
+class WrenchSource(Protocol):
+    def latest(self) -> WrenchReading | None:
+        """Newest reading, or None when nothing new arrived."""
+
+
+class Robot(Protocol):
+    def read(self) -> RobotState: ...
+
+    def command(self, qdot: np.ndarray) -> None:
+        """Joint velocities (9): base (ẋ, ẏ, ψ̇) in W and 6 arm joint rates."""
+
+    def stop(self) -> None:
+        """Controlled deceleration to rest; safe to call more than once."""
+
+
+class Clock(Protocol):
+    def now(self) -> float: ...
+
+    def wait(self) -> None:
+        """Block (hardware) or step physics (simulation) until the next tick."""

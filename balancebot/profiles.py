@@ -1,0 +1,228 @@
+"""Robot and subject profiles: TOML files validated into frozen models.
+
+Every loading failure raises :class:`ProfileError` naming the file and the field, so the CLI can
+print one line and exit non-zero. Units are SI unless the field name says otherwise.
+"""
+
+from __future__ import annotations
+
+import tomllib
+from pathlib import Path
+from typing import Annotated, Literal
+
+import numpy as np
+import tomli_w
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+
+from balancebot.errors import ProfileError
+
+PROFILES_DIR = Path(__file__).resolve().parent.parent / "profiles"
+DEFAULT_ROBOT = PROFILES_DIR / "robots" / "kairos.toml"
+DEFAULT_SUBJECT = PROFILES_DIR / "subjects" / "demo.toml"
+
+Positive = Annotated[float, Field(gt=0)]
+NonNegative = Annotated[float, Field(ge=0)]
+Vec6Pos = Annotated[tuple[Positive, Positive, Positive, Positive, Positive, Positive], Field()]
+Vec3 = tuple[float, float, float]
+
+
+class _Section(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class ControlSection(_Section):
+    rate_hz: Annotated[float, Field(gt=0, le=2000)] = 500.0
+
+    @property
+    def dt(self) -> float:
+        return 1.0 / self.rate_hz
+
+
+class AdmittanceSection(_Section):
+    """Stable-state (transparent) admittance, equal in all directions: M ẍ + D ẋ = λ_h."""
+
+    mass: Vec6Pos = (10.0, 10.0, 10.0, 1.0, 1.0, 1.0)  # kg ×3, kg·m² ×3
+    damping: Vec6Pos = (120.0, 120.0, 120.0, 10.0, 10.0, 10.0)  # N·s/m ×3, N·m·s/rad ×3
+
+
+class HwaSection(_Section):
+    """Horizontal Wall Assistance (our parameters, not from Xing et al.)."""
+
+    threshold_drop: Annotated[float, Field(ge=0, le=0.5)] = 0.03  # m below the start height
+    wall_stiffness: Positive = 20000.0  # N/m
+    wall_damping: NonNegative = 400.0  # N·s/m
+
+
+class StrategySection(_Section):
+    k_p1: Positive = 900.0  # N/m, FSA and MBA spring along p1
+    stiffness_ramp_s: Annotated[float, Field(gt=0, le=5)] = 0.2  # s, ramp of K in and out
+    hwa: HwaSection = HwaSection()
+
+
+class BalanceSection(_Section):
+    use_xcom: bool = False  # extrapolated CoM (Hof 2005) instead of the CoM projection
+    border_tolerance: NonNegative = 0.0  # m, hysteresis on the DZ border
+
+
+class WrenchSection(_Section):
+    """Handle wrench processing: bias, gravity compensation, low-pass, deadband."""
+
+    handle_mass: NonNegative = 0.6  # kg beyond the sensor
+    handle_com_S: Vec3 = (0.0, 0.0, 0.06)  # m, handle CoM in the sensor frame
+    filter_cutoff_hz: Positive = 15.0
+    deadband_force: NonNegative = 1.0  # N
+    deadband_torque: NonNegative = 0.1  # N·m
+    bias_samples: Annotated[int, Field(ge=1)] = 200
+    force_range: Positive = 1000.0  # N; beyond it the reading is a fault
+    torque_range: Positive = 100.0  # N·m
+
+
+class LimitsSection(_Section):
+    base_speed: Positive = 1.0  # m/s (controller allows 1.5)
+    base_yaw_rate: Positive = 1.0  # rad/s
+    hand_speed: Positive = 1.0  # m/s
+    joint_speed_scale: Annotated[float, Field(gt=0, le=1)] = 1.0  # × the URDF joint speed limits
+    arm_acceleration: Positive = 4.0  # rad/s², speedJ acceleration and stop ramps
+    base_acceleration: Positive = 2.0  # m/s²
+
+
+class IkSection(_Section):
+    ee_position_weight: Positive = 1.0e4
+    ee_orientation_weight: Positive = 1.0e3
+    posture_weight: Positive = 1.0
+    regularization: NonNegative = 1.0e-6
+    clik_gain: Annotated[float, Field(gt=0, le=1000)] = 50.0  # 1/s, pose error feedback
+    preferred_arm_q: tuple[float, float, float, float, float, float] = (
+        0.0,
+        -2.0,
+        1.8,
+        -1.37,
+        -1.5708,
+        0.0,
+    )
+
+
+class SafetySection(_Section):
+    mocap_stale_s: Positive = 0.1
+    ft_stale_s: Positive = 0.02
+    force_cap_body_weight: Annotated[float, Field(gt=0, le=2)] = 0.5  # × m g of the subject
+    stop_time_s: Positive = 0.3  # controlled deceleration to rest
+    hold_stiffness: Positive = 2000.0  # N/m, isotropic spring that holds the handle (mocap stale)
+
+
+class Endpoint(_Section):
+    host: str
+    port: Annotated[int, Field(ge=1, le=65535)]
+
+
+class XsensEndpoint(Endpoint):
+    host: str = "127.0.0.1"  # interface to bind
+    port: Annotated[int, Field(ge=1, le=65535)] = 9763
+    sender: str = ""  # accept only this source address ("" = any on the bound interface)
+
+
+class NetftEndpoint(Endpoint):
+    host: str = "192.168.1.1"
+    port: Annotated[int, Field(ge=1, le=65535)] = 49152
+    counts_per_force: Positive = 1.0e6
+    counts_per_torque: Positive = 1.0e6
+
+
+class UrEndpoint(_Section):
+    host: str = "192.168.1.102"
+
+
+class BaseEndpoint(Endpoint):
+    host: str = "192.168.0.200"
+    port: Annotated[int, Field(ge=1, le=65535)] = 9090
+    cmd_topic: str = "robotnik_base_control/cmd_vel"
+    odom_topic: str = "robotnik_base_control/odom"
+
+
+class DriversSection(_Section):
+    wrench: Literal["netft", "ur"] = "netft"
+    xsens: XsensEndpoint = XsensEndpoint()
+    netft: NetftEndpoint = NetftEndpoint()
+    ur: UrEndpoint = UrEndpoint()
+    base: BaseEndpoint = BaseEndpoint()
+
+
+class RobotProfile(_Section):
+    name: str = "kairos"
+    control: ControlSection = ControlSection()
+    admittance: AdmittanceSection = AdmittanceSection()
+    strategy: StrategySection = StrategySection()
+    balance: BalanceSection = BalanceSection()
+    wrench: WrenchSection = WrenchSection()
+    limits: LimitsSection = LimitsSection()
+    ik: IkSection = IkSection()
+    safety: SafetySection = SafetySection()
+    drivers: DriversSection = DriversSection()
+
+
+class DzSection(_Section):
+    polygon: list[tuple[float, float]] = Field(min_length=3)  # m, feet frame, counter-clockwise
+
+    @field_validator("polygon")
+    @classmethod
+    def _convex(cls, polygon: list[tuple[float, float]]) -> list[tuple[float, float]]:
+        from balancebot.balance.geometry import is_convex_ccw
+
+        if not is_convex_ccw(np.asarray(polygon, dtype=float)):
+            raise ValueError("the deadband zone must be a convex polygon listed counter-clockwise")
+        return polygon
+
+    @property
+    def polygon_F(self) -> np.ndarray:
+        return np.asarray(self.polygon, dtype=float)
+
+
+class SubjectProfile(_Section):
+    id: str = Field(min_length=1)
+    mass: Annotated[float, Field(gt=20, lt=250)]  # kg
+    height: Annotated[float, Field(gt=1.0, lt=2.3)]  # m
+    sex: Literal["f", "m"]
+    foot_length: Annotated[float, Field(gt=0.15, lt=0.40)]  # m, heel to toe tip
+    foot_width: Annotated[float, Field(gt=0.05, lt=0.20)]  # m
+    stance_width: Annotated[float, Field(gt=0.0, lt=0.8)] = 0.20  # m, ankle to ankle
+    heel_offset_frac: Annotated[float, Field(gt=0.05, lt=0.5)] = 0.23  # ankle→heel / foot length
+    dz: DzSection | None = None
+
+
+def _load(path: Path, model: type[BaseModel]) -> BaseModel:
+    path = Path(path)
+    try:
+        data = tomllib.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise ProfileError(path, "", "no such file") from None
+    except (OSError, UnicodeDecodeError) as err:
+        raise ProfileError(path, "", f"cannot read: {err}") from None
+    except tomllib.TOMLDecodeError as err:
+        raise ProfileError(path, "", f"not valid TOML: {err}") from None
+    try:
+        return model.model_validate(data)
+    except ValidationError as err:
+        first = err.errors()[0]
+        field = ".".join(str(p) for p in first["loc"]) or "(top level)"
+        more = f" (and {err.error_count() - 1} more problems)" if err.error_count() > 1 else ""
+        raise ProfileError(path, field, first["msg"] + more) from None
+
+
+def load_robot(path: Path | str = DEFAULT_ROBOT) -> RobotProfile:
+    return _load(Path(path), RobotProfile)  # type: ignore[return-value]
+
+
+def load_subject(path: Path | str = DEFAULT_SUBJECT) -> SubjectProfile:
+    subject = _load(Path(path), SubjectProfile)
+    return subject  # type: ignore[return-value]
+
+
+def write_subject(subject: SubjectProfile, path: Path | str) -> Path:
+    """Write a subject profile TOML (the format ``load_subject`` reads back)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    data = subject.model_dump(exclude_none=True)
+    if subject.dz is not None:
+        data["dz"] = {"polygon": [[round(x, 5), round(y, 5)] for x, y in subject.dz.polygon]}
+    path.write_text(tomli_w.dumps(data), encoding="utf-8")
+    return path

@@ -1,0 +1,116 @@
+"""Crash-safe run logs: one CSV row per control tick, and a ``meta.json`` beside it.
+
+Rows are buffered in memory and written with one ``os.write`` of whole lines at least every
+``flush_period_s`` of loop time, so a crash or SIGKILL loses at most that much and never leaves
+half a line. ``meta.json`` is written before the loop starts and replaced atomically at the end.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+from collections.abc import Iterable, Mapping
+from pathlib import Path
+
+#: Columns every run log carries (the analysis reads these); drivers and the plant may add more.
+LOG_COLUMNS: tuple[str, ...] = (
+    "t",  # s, loop clock
+    "cop_x", "cop_y",  # m, CoP estimate in W
+    "dz_state",  # 0 stable, 1 border {1}, 2 outside {2}
+    "dist_out",  # m, signed distance of the CoP to the DZ border (> 0 outside)
+    "fresh",  # 1 when the mocap sample is fresh
+    "f_x", "f_y", "f_z",  # N, human force on the handle in W
+    "tau_x", "tau_y", "tau_z",  # N·m
+    "ee_x", "ee_y", "ee_z",  # m, measured handle position in W
+    "ref_x", "ref_y", "ref_z",  # m, admittance reference x_ref
+    "xd_x", "xd_y", "xd_z",  # m, admittance output x_d
+    "k_p1",  # N/m, stiffness along p1 currently rendered
+    "base_x", "base_y", "base_yaw",  # m, m, rad
+    "q1", "q2", "q3", "q4", "q5", "q6",  # rad, arm joints
+    "elbow_rad",  # rad, the person's elbow flexion (mocap), empty when unknown
+    "mode",  # loop mode: run, hold, stop
+    "fault",  # fault or event name at this tick, empty otherwise
+    "tick_us",  # µs spent computing this tick
+)  # fmt: skip
+
+
+def _cell(value: object) -> str:
+    if value is None:
+        return ""
+    if isinstance(value, float):
+        return "" if math.isnan(value) else f"{value:.6g}"
+    if isinstance(value, bool):
+        return "1" if value else "0"
+    return str(value).replace(",", ";").replace("\n", " ")
+
+
+class RunLog:
+    """Append-only CSV log with whole-line, periodic writes (``with RunLog(...) as log:``)."""
+
+    def __init__(
+        self, path: Path | str, columns: Iterable[str] = LOG_COLUMNS, flush_period_s: float = 0.1
+    ):
+        self.path = Path(path)
+        self.columns = tuple(columns)
+        self.flush_period_s = flush_period_s
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._fd = os.open(self.path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
+        self._pending: list[str] = []
+        self._last_flush_t = -math.inf
+        self.rows_written = 0
+        self._emit(",".join(self.columns) + "\n")
+
+    def _emit(self, text: str) -> None:
+        data = text.encode()
+        while data:
+            n = os.write(self._fd, data)
+            data = data[n:]
+
+    def write(self, row: Mapping[str, object]) -> None:
+        """Queue one row (missing columns stay empty); flush when the period has passed."""
+        self._pending.append(",".join(_cell(row.get(c)) for c in self.columns) + "\n")
+        t = float(row.get("t", 0.0))
+        if t - self._last_flush_t >= self.flush_period_s:
+            self.flush()
+            self._last_flush_t = t
+
+    def flush(self) -> None:
+        if self._pending and self._fd >= 0:
+            self._emit("".join(self._pending))
+            self.rows_written += len(self._pending)
+            self._pending.clear()
+
+    def close(self) -> None:
+        if self._fd >= 0:
+            self.flush()
+            os.fsync(self._fd)
+            os.close(self._fd)
+            self._fd = -1
+
+    def __enter__(self) -> RunLog:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def write_json_atomic(path: Path | str, data: Mapping[str, object]) -> Path:
+    """Write JSON through a temporary file and a rename, so readers never see half a file."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(path.suffix + ".tmp")
+    with open(tmp, "w", encoding="utf-8") as f:
+        json.dump(data, f, indent=2, default=_json_default)
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, path)
+    return path
+
+
+def _json_default(value: object) -> object:
+    if hasattr(value, "tolist"):
+        return value.tolist()
+    if isinstance(value, Path):
+        return str(value)
+    raise TypeError(f"not JSON serialisable: {type(value).__name__}")
