@@ -1,0 +1,96 @@
+"""Benchmarks: the control tick against the 500 Hz budget, and the simulation's real-time factor.
+
+Figures are printed as ratios against a budget measured in the same run, because the machines
+these run on are shared and noisy.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from balancebot.interfaces import HumanSample, WrenchReading
+from balancebot.kinematic_robot import KinematicRobot
+from balancebot.loop import GRAVITY, ControlTick
+from balancebot.profiles import RobotProfile, SubjectProfile
+from balancebot.robot_model import URDF_PATH, initial_configuration
+
+
+@dataclass(frozen=True)
+class TickBench:
+    ticks: int
+    median_us: float
+    p99_us: float
+    budget_us: float
+
+    def as_json(self) -> dict:
+        return {
+            "tick_us": {"median": self.median_us, "p99": self.p99_us},
+            "budget_us": self.budget_us,
+            "median_share": self.median_us / self.budget_us,
+            "p99_share": self.p99_us / self.budget_us,
+            "ticks": self.ticks,
+        }
+
+
+def synthetic_sample(t: float, counter: int) -> HumanSample:
+    """A standing person swaying forward and backward out of the demo DZ at 0.25 Hz, W frame."""
+    com_x = 0.03 + 0.08 * np.sin(2 * np.pi * 0.25 * t)
+    com_vx = 0.08 * 2 * np.pi * 0.25 * np.cos(2 * np.pi * 0.25 * t)
+    feet = []
+    for y in (0.1, -0.1):
+        T = np.eye(4)
+        T[:3, 3] = (0.0, y, 0.08)
+        feet.append(T)
+    return HumanSample(
+        t=t,
+        counter=counter,
+        com_W=np.array([com_x, 0.0, 0.95]),
+        T_W_foot_left=feet[0],
+        T_W_foot_right=feet[1],
+        com_vel_W=np.array([com_vx, 0.0, 0.0]),
+        elbow_rad=1.5,
+    )
+
+
+def bench_tick(
+    robot: RobotProfile, subject: SubjectProfile, strategy: str, ticks: int
+) -> TickBench:
+    """Time ``ControlTick.step`` on a synthetic human stream with a kinematic robot."""
+    dt = robot.control.dt
+    tick = ControlTick(robot, subject, strategy, URDF_PATH)
+    wb = tick.wholebody
+    q0 = initial_configuration(robot, hand_W=np.array([0.3, -0.18, 1.0]))
+    sim_robot = KinematicRobot(q0, dt, wb.q_min, wb.q_max)
+    m_handle = robot.wrench.handle_mass
+
+    def reading(t: float, k: int) -> WrenchReading:
+        _, T_W_S = wb.fk(sim_robot.q)
+        R_S_W = T_W_S[:3, :3].T
+        f_W = np.array([8.0 * np.sin(2 * np.pi * 0.5 * t), 0.0, -m_handle * GRAVITY])
+        return WrenchReading(t=t, counter=k, wrench_S=np.concatenate([R_S_W @ f_W, np.zeros(3)]))
+
+    rest = [reading(0.0, k) for k in range(robot.wrench.bias_samples)]  # sin(0) = 0: unloaded
+    tick.start(sim_robot.read(), rest, 0.0)
+    times_us = np.empty(ticks)
+    counter = 0
+    for k in range(ticks):
+        t = k * dt
+        sample = None
+        if k % 2 == 0:  # mocap at 250 Hz, F/T at 500 Hz
+            counter += 1
+            sample = synthetic_sample(t, counter)
+        r = reading(t, k)
+        state = sim_robot.read()
+        t0 = time.perf_counter_ns()
+        result = tick.step(sample, r, state, t)
+        times_us[k] = (time.perf_counter_ns() - t0) / 1e3
+        sim_robot.command(result.qdot)
+    return TickBench(
+        ticks=ticks,
+        median_us=float(np.median(times_us)),
+        p99_us=float(np.percentile(times_us, 99)),
+        budget_us=dt * 1e6,
+    )

@@ -1,0 +1,279 @@
+"""The one synchronous control loop (DESIGN §4), shared by hardware, dry runs and simulation.
+
+Each tick: read the newest mocap sample, F/T reading and joint state → balance estimate →
+strategy setpoint → admittance → whole-body IK → safety filter → command → log → wait.
+Only the objects behind the four roles (mocap, wrench source, robot, clock) differ between
+``run``, ``run --dry-run`` and ``sim``. Stop behaviours follow DESIGN §6:
+
+- mocap stale → ``hold``: no new decisions, a stiff spring holds the handle where it is;
+- force above the cap → ``hold``;
+- F/T stale or out of range, IK failure, driver error, Ctrl-C → ``stop``: controlled
+  deceleration to rest, then the loop ends; the log is always closed complete.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from balancebot.balance.estimator import BalanceEstimator
+from balancebot.control.admittance import Admittance
+from balancebot.control.safety import SafetyFilter
+from balancebot.control.strategies import hold_setpoint, make_strategy
+from balancebot.control.wholebody import WholeBody
+from balancebot.control.wrench import WrenchProcessor
+from balancebot.errors import BalancebotError, DriverError, IKError
+from balancebot.interfaces import (
+    BalanceState,
+    Clock,
+    HumanSample,
+    MocapSource,
+    Robot,
+    RobotState,
+    Setpoint,
+    Target,
+    WrenchReading,
+    WrenchSource,
+)
+from balancebot.profiles import RobotProfile, SubjectProfile
+from balancebot.recording import RunLog
+
+GRAVITY = 9.81  # m/s²
+
+
+@dataclass(frozen=True)
+class TickResult:
+    """What one control tick decided, for the robot and the log."""
+
+    qdot: np.ndarray  # (9,) command after the safety filter
+    balance: BalanceState
+    setpoint: Setpoint
+    target: Target
+    wrench_W: np.ndarray  # (6,) human wrench on the handle in W
+    T_W_handle: np.ndarray  # measured handle pose
+    mode: str  # run | hold | stop
+    fault: str  # fault or event at this tick, "" if none
+
+
+class ControlTick:
+    """Estimator + strategy + admittance + IK + safety: the computation of one tick."""
+
+    def __init__(
+        self,
+        robot: RobotProfile,
+        subject: SubjectProfile,
+        strategy: str,
+        urdf_path: Path | str,
+    ):
+        self.robot = robot
+        self.dt = robot.control.dt
+        self.estimator = BalanceEstimator(subject, robot.balance, robot.safety.mocap_stale_s)
+        self.strategy = make_strategy(strategy, robot)
+        self.admittance = Admittance(self.dt)
+        self.wholebody = WholeBody(urdf_path, robot)
+        self.safety = SafetyFilter(robot)
+        self.wrench = WrenchProcessor(robot.wrench, self.dt, self.wholebody.p_S_handle)
+        self.force_cap_N = robot.safety.force_cap_body_weight * subject.mass * GRAVITY
+        self._wrench_W = np.zeros(6)
+        self._last_reading_t = -math.inf
+        self._hold: Setpoint | None = None
+        self._p_W_handle_prev: np.ndarray | None = None
+
+    def start(self, state: RobotState, rest_readings: list[WrenchReading], t: float) -> None:
+        """Bias the F/T sensor from readings at rest and reset every stage at the measured pose."""
+        T_W_handle, T_W_S = self.wholebody.fk(state.q)
+        if rest_readings:
+            self.wrench.set_bias([r.wrench_S for r in rest_readings], T_W_S[:3, :3])
+            self._last_reading_t = t
+        self.admittance.reset(T_W_handle)
+        self.strategy.reset(T_W_handle, t)
+        self.safety.reset()
+        self._hold = None
+        self._p_W_handle_prev = T_W_handle[:3, 3].copy()
+
+    def begin_stop(self) -> None:
+        self.safety.begin_stop()
+
+    @property
+    def stopped(self) -> bool:
+        return self.safety.stopped
+
+    def step(
+        self,
+        sample: HumanSample | None,
+        reading: WrenchReading | None,
+        state: RobotState,
+        t: float,
+    ) -> TickResult:
+        fault = ""
+        T_W_handle, T_W_S = self.wholebody.fk(state.q)
+        p_W_handle = T_W_handle[:3, 3]
+        v_W_handle = (p_W_handle - self._p_W_handle_prev) / self.dt
+        self._p_W_handle_prev = p_W_handle.copy()
+
+        if reading is not None:
+            try:
+                self._wrench_W = self.wrench.update(reading, T_W_S[:3, :3])
+                self._last_reading_t = t
+            except DriverError as err:
+                fault = f"ft_fault: {err}"
+        if not fault and t - self._last_reading_t > self.robot.safety.ft_stale_s:
+            fault = "ft_stale"
+        if fault and not self.safety.stopping:
+            self.safety.begin_stop()
+
+        balance = self.estimator.update(sample, t)
+        setpoint = self.strategy.update(balance, T_W_handle, v_W_handle, t)
+        over_cap = float(np.linalg.norm(self._wrench_W[:3])) > self.force_cap_N
+        if not balance.fresh or over_cap:
+            if self._hold is None:
+                self._hold = hold_setpoint(T_W_handle, self.robot)
+            setpoint = self._hold
+            mode = "hold"
+            if over_cap and not fault:
+                fault = "force_cap"
+        else:
+            self._hold = None
+            mode = "run"
+
+        target = self.admittance.step(self._wrench_W, setpoint)
+        try:
+            qdot = self.wholebody.solve(target, state)
+        except IKError as err:
+            fault = fault or f"ik: {err}"
+            self.safety.begin_stop()
+            qdot = np.zeros(9)
+        if self.safety.stopping:
+            mode = "stop"
+        qdot = self.safety.filter(qdot, self.dt)
+        return TickResult(qdot, balance, setpoint, target, self._wrench_W, T_W_handle, mode, fault)
+
+
+def log_row(t: float, tick: TickResult, state: RobotState, elbow_rad: float | None) -> dict:
+    """The run-log row of one tick (columns of recording.LOG_COLUMNS)."""
+    b, w = tick.balance, tick.wrench_W
+    ee, ref, xd = tick.T_W_handle[:3, 3], tick.setpoint.T_W_ref[:3, 3], tick.target.T_W_d[:3, 3]
+    row = {
+        "t": t,
+        "cop_x": b.cop_W[0],
+        "cop_y": b.cop_W[1],
+        "dz_state": int(b.state),
+        "dist_out": b.distance_out_m,
+        "fresh": b.fresh,
+        "k_p1": float(tick.setpoint.k_p[0]),
+        "base_x": state.q[0],
+        "base_y": state.q[1],
+        "base_yaw": state.q[2],
+        "elbow_rad": elbow_rad,
+        "mode": tick.mode,
+        "fault": tick.fault,
+    }
+    for i, axis in enumerate("xyz"):
+        row[f"f_{axis}"] = w[i]
+        row[f"tau_{axis}"] = w[3 + i]
+        row[f"ee_{axis}"] = ee[i]
+        row[f"ref_{axis}"] = ref[i]
+        row[f"xd_{axis}"] = xd[i]
+    for i in range(6):
+        row[f"q{i + 1}"] = state.q[3 + i]
+    return row
+
+
+@dataclass
+class LoopSummary:
+    """How a loop run ended."""
+
+    ticks: int = 0
+    duration_s: float = 0.0
+    reason: str = ""  # duration | done | fault text | interrupted
+    faults: dict[str, int] = field(default_factory=dict)
+    tick_us_median: float = 0.0
+    tick_us_p99: float = 0.0
+
+
+def run_loop(
+    tick: ControlTick,
+    mocap: MocapSource,
+    wrench_source: WrenchSource,
+    robot: Robot,
+    clock: Clock,
+    log: RunLog,
+    duration_s: float,
+    done: Callable[[], bool] | None = None,
+    extra: Callable[[], Mapping[str, object]] | None = None,
+) -> LoopSummary:
+    """Run ticks until ``duration_s``, ``done()`` or a stop; always ends with the robot at rest.
+
+    Ctrl-C and driver errors start a controlled stop; the loop keeps ticking until the safety
+    filter reports rest, then ``robot.stop()`` is called on every path.
+    """
+    summary = LoopSummary()
+    tick_us: list[float] = []
+    elbow_rad: float | None = None
+    t_start = clock.now()
+    try:
+        while True:
+            t = clock.now() - t_start
+            try:
+                t0 = time.perf_counter()
+                sample = mocap.latest()
+                reading = wrench_source.latest()
+                state = robot.read()
+                result = tick.step(sample, reading, state, t)
+                robot.command(result.qdot)
+                tick_us.append((time.perf_counter() - t0) * 1e6)
+            except KeyboardInterrupt:
+                _note(summary, "interrupted")
+                tick.begin_stop()
+                continue
+            except (DriverError, BalancebotError) as err:
+                _note(summary, f"driver: {err}")
+                break
+            if sample is not None and sample.elbow_rad is not None:
+                elbow_rad = sample.elbow_rad
+            row = log_row(t, result, state, elbow_rad)
+            row["tick_us"] = tick_us[-1]
+            if extra is not None:
+                row.update(extra())
+            log.write(row)
+            summary.ticks += 1
+            if result.fault:
+                _note(summary, result.fault.split(":")[0])
+                if not summary.reason and result.mode == "stop":
+                    summary.reason = result.fault
+            if tick.stopped:
+                summary.reason = summary.reason or "stopped"
+                break
+            if not tick.safety.stopping:
+                if t >= duration_s:
+                    summary.reason = "duration"
+                    tick.begin_stop()
+                elif done is not None and done():
+                    summary.reason = "done"
+                    tick.begin_stop()
+            try:
+                clock.wait()
+            except KeyboardInterrupt:
+                _note(summary, "interrupted")
+                tick.begin_stop()
+    finally:
+        try:
+            robot.stop()
+        finally:
+            log.close()
+    summary.duration_s = clock.now() - t_start
+    if tick_us:
+        summary.tick_us_median = float(np.median(tick_us))
+        summary.tick_us_p99 = float(np.percentile(tick_us, 99))
+    return summary
+
+
+def _note(summary: LoopSummary, name: str) -> None:
+    summary.faults[name] = summary.faults.get(name, 0) + 1
+    if name == "interrupted" and not summary.reason:
+        summary.reason = "interrupted"
