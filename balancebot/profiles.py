@@ -84,21 +84,22 @@ class LimitsSection(_Section):
     joint_speed_scale: Annotated[float, Field(gt=0, le=1)] = 1.0  # × the URDF joint speed limits
     arm_acceleration: Positive = 4.0  # rad/s², speedJ acceleration and stop ramps
     base_acceleration: Positive = 2.0  # m/s²
+    base_yaw_acceleration: Positive = 3.0  # rad/s² (base controller limit)
 
 
 class IkSection(_Section):
     ee_position_weight: Positive = 1.0e4
-    ee_orientation_weight: Positive = 1.0e3
+    ee_orientation_weight: Positive = 1.0e4
     posture_weight: Positive = 1.0
     regularization: NonNegative = 1.0e-6
     clik_gain: Annotated[float, Field(gt=0, le=1000)] = 50.0  # 1/s, pose error feedback
     preferred_arm_q: tuple[float, float, float, float, float, float] = (
-        0.0,
-        -2.0,
-        1.8,
-        -1.37,
-        -1.5708,
-        0.0,
+        -0.50,
+        -1.65,
+        1.53,
+        0.12,
+        1.07,
+        -1.57,
     )
 
 
@@ -106,7 +107,7 @@ class SafetySection(_Section):
     mocap_stale_s: Positive = 0.1
     ft_stale_s: Positive = 0.02
     force_cap_body_weight: Annotated[float, Field(gt=0, le=2)] = 0.5  # × m g of the subject
-    stop_time_s: Positive = 0.3  # controlled deceleration to rest
+    stop_time_s: Positive = 0.3  # s, shortest controlled deceleration (longer if limits need it)
     hold_stiffness: Positive = 2000.0  # N/m, isotropic spring that holds the handle (mocap stale)
 
 

@@ -1,0 +1,1 @@
+"""Offline analysis of run logs: trial segmentation, the study's indices, statistics, report."""

@@ -1,0 +1,1 @@
+"""Balance state of the person: polygon geometry, feet frame, deadband zone, estimator."""

@@ -1,0 +1,125 @@
+"""Safety filter: the last stage before the motors, independent of the IK (DESIGN §6).
+
+Joint velocity command q̇ (9): base ẋ, ẏ [m/s] and ψ̇ [rad/s] in W, then the 6 arm rates [rad/s].
+Each tick, from the previous output ``u⁻``:
+
+1. a non-finite request latches a controlled stop (counted in ``nonfinite_count``);
+2. speed: the request is scaled by one factor ``s ≤ 1`` so that ``|q̇_i| ≤ qd_max_i`` (arm:
+   UR16e limits × limits.joint_speed_scale), ``‖(ẋ, ẏ)‖ ≤ limits.base_speed`` and
+   ``|ψ̇| ≤ limits.base_yaw_rate`` (each at most the base controller's limit) — one factor keeps
+   the direction of motion;
+3. rate: the change ``Δ = q̇ − u⁻`` is scaled by one factor so that ``|Δ_i| ≤ dt·a_i`` (arm:
+   limits.arm_acceleration), ``‖Δ(ẋ, ẏ)‖ ≤ dt·limits.base_acceleration`` and
+   ``|Δψ̇| ≤ dt·limits.base_yaw_acceleration``.
+
+Controlled stop (``begin_stop``): from the output ``u₀`` at that instant every channel ramps
+linearly to zero, all reaching it together at ``T = max(safety.stop_time_s, max_i |u₀_i|/a_i)``
+(T = 0 from rest): within the stop time whenever the acceleration limits allow it, never
+decelerating faster than them (a synchronised ramp keeps the hand on its path). The output then
+stays zero until ``reset``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from balancebot.errors import UsageError
+from balancebot.profiles import RobotProfile
+from balancebot.robot_model import (
+    BASE_SPEED_MAX,
+    BASE_YAW_RATE_MAX,
+    UR16E,
+)
+
+_EPS = 1e-12
+
+
+class SafetyFilter:
+    """Speed and acceleration caps, NaN rejection and the controlled stop; see the module doc."""
+
+    def __init__(self, profile: RobotProfile):
+        limits = profile.limits
+        base_speed = min(limits.base_speed, BASE_SPEED_MAX)
+        self.qd_max = np.r_[
+            base_speed,
+            base_speed,
+            min(limits.base_yaw_rate, BASE_YAW_RATE_MAX),
+            [link.qd_max * limits.joint_speed_scale for link in UR16E],
+        ]
+        self.qdd_max = np.r_[
+            limits.base_acceleration,
+            limits.base_acceleration,
+            limits.base_yaw_acceleration,
+            np.full(len(UR16E), limits.arm_acceleration),
+        ]
+        self.stop_time_s = profile.safety.stop_time_s
+        self.nonfinite_count = 0
+        self._u = np.zeros(9)
+        self._stop_u0: np.ndarray | None = None
+        self._stop_T = 0.0
+        self._stop_elapsed = 0.0
+
+    @property
+    def command(self) -> np.ndarray:
+        """The last output q̇ (9)."""
+        return self._u.copy()
+
+    @property
+    def stopping(self) -> bool:
+        """A controlled stop is ramping down (not yet at rest)."""
+        return self._stop_u0 is not None and not self.stopped
+
+    @property
+    def stopped(self) -> bool:
+        """A controlled stop has brought the command to zero; only ``reset`` resumes."""
+        return self._stop_u0 is not None and self._stop_elapsed >= self._stop_T - _EPS
+
+    def begin_stop(self) -> None:
+        """Start the controlled stop from the current output (no effect if already stopping)."""
+        if self._stop_u0 is not None:
+            return
+        self._stop_u0 = self._u.copy()
+        ramp = np.abs(self._u)
+        ramp[0] = ramp[1] = math.hypot(self._u[0], self._u[1])
+        moving = bool(ramp.any())
+        self._stop_T = max(self.stop_time_s, float(np.max(ramp / self.qdd_max))) if moving else 0.0
+        self._stop_elapsed = 0.0
+
+    def reset(self, qd: np.ndarray | None = None) -> None:
+        """Leave the stop; the rate limit continues from ``qd`` (measured, default rest)."""
+        self._stop_u0 = None
+        self._u = np.zeros(9) if qd is None else np.array(qd, dtype=float)
+
+    def filter(self, qdot: np.ndarray, dt: float) -> np.ndarray:
+        """The command to send this tick (9), for the requested ``qdot`` over ``dt`` [s]."""
+        if not (math.isfinite(dt) and dt > 0):
+            raise UsageError(f"safety filter needs a positive tick, got dt = {dt}")
+        request = np.asarray(qdot, dtype=float)
+        if request.shape != (9,):
+            raise UsageError(f"qdot must have 9 entries, got shape {request.shape}")
+        if not np.isfinite(request).all():
+            self.nonfinite_count += 1
+            self.begin_stop()
+        if self._stop_u0 is not None:
+            self._stop_elapsed += dt
+            if self.stopped:
+                self._u = np.zeros(9)
+            else:
+                self._u = self._stop_u0 * (1.0 - self._stop_elapsed / self._stop_T)
+            return self._u.copy()
+        scale = self._scale(request, self.qd_max)
+        if scale < 1.0:
+            request = request * scale
+        delta = request - self._u
+        scale = self._scale(delta, dt * self.qdd_max)
+        self._u = self._u + delta * scale if scale < 1.0 else request.copy()
+        return self._u.copy()
+
+    @staticmethod
+    def _scale(v: np.ndarray, bound: np.ndarray) -> float:
+        """Largest ``s ≤ 1`` with ``|s·v_i| ≤ bound_i``, the base (x, y) pair taken as a norm
+        (``bound[0]``; its components are then within bound too)."""
+        ratio = max(max((np.abs(v) / bound).tolist()), math.hypot(v[0], v[1]) / bound[0])
+        return 1.0 if ratio <= 1.0 else 1.0 / ratio

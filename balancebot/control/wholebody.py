@@ -1,0 +1,149 @@
+"""Whole-body IK (DESIGN §2.4): one PlaCo QP over the 9 joints of Kairos, per control tick.
+
+With the measured q and the handle pose ``x = (p, R) = T_W_handle(q)`` (world frame W):
+
+- requested twist ``ν = ẋ_d + k·[p_d − p ; log(R_d Rᵀ)]`` (k = ik.clik_gain [1/s]), scaled as a
+  whole so that ``‖v‖ ≤ limits.hand_speed``;
+- frame-task target one tick ahead: ``p_t = p + dt·v``, ``R_t = exp(dt·ω) R``; a soft task
+  (ik.ee_position_weight / ik.ee_orientation_weight) — the QP removes its error in one step, so
+  the pose error decays by ``(1 − k·dt)`` per tick and ``ẋ_d`` is fed forward;
+- soft joints task on the 6 arm joints toward ik.preferred_arm_q (ik.posture_weight): the base,
+  left out of it, absorbs large motions; regularisation ik.regularization;
+- constraints ``q_min ≤ q + Δq ≤ q_max``, ``|Δq| ≤ dt·qd_max`` (arm: URDF × joint_speed_scale;
+  base: the profile's base_speed / base_yaw_rate, at most the URDF's) and the base's planar speed
+  inside a polygon inscribed in the circle of radius base_speed;
+- output ``q̇ = Δq/dt`` (9): base ẋ, ẏ [m/s], ψ̇ [rad/s] in W, then the arm rates [rad/s].
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+import placo
+
+from balancebot.errors import IKError, UsageError
+from balancebot.interfaces import RobotState, Target
+from balancebot.profiles import RobotProfile
+from balancebot.robot_model import ARM_JOINTS, JOINT_NAMES
+
+HANDLE_FRAME = "handle"
+SENSOR_FRAME = "ft_sensor"
+BASE_SPEED_POLYGON_SIDES = 8  # inscribed polygon: the speed along a face normal is r·cos(π/n)
+
+
+class WholeBody:
+    """PlaCo whole-body IK for the handle; ``solve`` returns the 9 joint velocities."""
+
+    def __init__(self, urdf_path: Path | str, profile: RobotProfile):
+        self.dt = profile.control.dt
+        self._ik = profile.ik
+        self._hand_speed = profile.limits.hand_speed
+        self.robot = placo.RobotWrapper(str(urdf_path), placo.Flags.ignore_collisions)
+        model = self.robot.model
+        self._q_idx = self._contiguous([self.robot.get_joint_offset(n) for n in JOINT_NAMES])
+        self._v_idx = self._contiguous([self.robot.get_joint_v_offset(n) for n in JOINT_NAMES])
+        self.q_min = np.array(model.lowerPositionLimit)[self._q_idx]
+        self.q_max = np.array(model.upperPositionLimit)[self._q_idx]
+        limits = profile.limits
+        qd_urdf = np.array(model.velocityLimit)[self._v_idx]
+        base_qd = (limits.base_speed, limits.base_speed, limits.base_yaw_rate)
+        self.qd_max = np.r_[
+            np.minimum(base_qd, qd_urdf[:3]), qd_urdf[3:] * limits.joint_speed_scale
+        ]
+        self.base_speed = float(self.qd_max[0])
+        for name, qd in zip(JOINT_NAMES, self.qd_max, strict=True):
+            self.robot.set_velocity_limit(name, float(qd))
+        self._q_full = np.array(self.robot.state.q)
+        self._q_full[:7] = (0, 0, 0, 0, 0, 0, 1)  # masked floating base at the origin
+        self._q_in = np.empty(9)
+
+        solver = placo.KinematicsSolver(self.robot)
+        solver.dt = self.dt
+        solver.mask_fbase(True)
+        solver.enable_joint_limits(True)
+        solver.enable_velocity_limits(True)
+        frame_task = solver.add_frame_task(HANDLE_FRAME, np.eye(4))
+        frame_task.configure(
+            HANDLE_FRAME, "soft", self._ik.ee_position_weight, self._ik.ee_orientation_weight
+        )
+        self._position_task = frame_task.position()
+        self._orientation_task = frame_task.orientation()
+        posture = solver.add_joints_task()
+        posture.set_joints(dict(zip(ARM_JOINTS, self._ik.preferred_arm_q, strict=True)))
+        posture.configure("posture", "soft", self._ik.posture_weight)
+        if self._ik.regularization > 0:
+            solver.add_regularization_task(self._ik.regularization)
+        self._base_normals, self._base_c = self._base_speed_polygon()
+        A = np.zeros((BASE_SPEED_POLYGON_SIDES, model.nq))
+        A[:, self._q_idx.start : self._q_idx.start + 2] = self._base_normals
+        self._base_speed_constraint = solver.add_joint_space_half_spaces_constraint(A, self._base_c)
+        self._base_speed_constraint.configure("base_speed", "hard")
+        self._solver = solver
+
+    @staticmethod
+    def _contiguous(offsets: list[int]) -> slice:
+        """The 9 joints' offsets as one slice (the URDF chain order)."""
+        if offsets != list(range(offsets[0], offsets[0] + len(offsets))):
+            raise UsageError(f"URDF joints not in chain order {JOINT_NAMES}: offsets {offsets}")
+        return slice(offsets[0], offsets[0] + len(offsets))
+
+    def _base_speed_polygon(self) -> tuple[np.ndarray, np.ndarray]:
+        """Normals ``n_k`` (n×2) and bound ``dt·base_speed·cos(π/n)`` of the inscribed polygon:
+        ``n_k·Δ(x, y) ≤ bound`` for all k implies ``‖Δ(x, y)‖ ≤ dt·base_speed``."""
+        angles = 2 * np.pi * np.arange(BASE_SPEED_POLYGON_SIDES) / BASE_SPEED_POLYGON_SIDES
+        normals = np.column_stack([np.cos(angles), np.sin(angles)])
+        bound = self.dt * self.base_speed * np.cos(np.pi / BASE_SPEED_POLYGON_SIDES)
+        return normals, np.full(BASE_SPEED_POLYGON_SIDES, bound)
+
+    def _set_q(self, q: np.ndarray) -> None:
+        """Write the 9 joint positions into PlaCo and update the kinematics."""
+        self._q_full[self._q_idx] = q
+        self.robot.state.q = self._q_full
+        self.robot.update_kinematics()
+
+    def T_W_frame(self, q: np.ndarray, name: str) -> np.ndarray:
+        """Pose (4×4) of URDF frame ``name`` in W for the joint positions q (9)."""
+        self._set_q(np.asarray(q, dtype=float))
+        return self.robot.get_T_world_frame(name)
+
+    def fk(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(T_W_handle, T_W_ft_sensor)`` for the joint positions q (9)."""
+        self._set_q(np.asarray(q, dtype=float))
+        return self.robot.get_T_world_frame(HANDLE_FRAME), self.robot.get_T_world_frame(
+            SENSOR_FRAME
+        )
+
+    def solve(self, target: Target, state: RobotState) -> np.ndarray:
+        """Joint velocities (9) that move the handle toward ``target`` within all limits.
+
+        The measured q is clipped into the position limits first, so ``Δq = 0`` is always
+        feasible; a QP failure raises :class:`IKError`.
+        """
+        q = np.asarray(state.q, dtype=float)
+        if q.shape != (9,):
+            raise UsageError(f"RobotState.q must have 9 entries, got shape {q.shape}")
+        T_W_d, twist_W = target.T_W_d, target.twist_W
+        np.maximum(q, self.q_min, out=self._q_in)
+        self._set_q(np.minimum(self._q_in, self.q_max, out=self._q_in))
+        T_W_handle = self.robot.get_T_world_frame(HANDLE_FRAME)
+        p, R = T_W_handle[:3, 3], T_W_handle[:3, :3]
+        gain = self._ik.clik_gain
+        v = twist_W[:3] + gain * (T_W_d[:3, 3] - p)
+        w = twist_W[3:] + gain * pin.log3(T_W_d[:3, :3] @ R.T)
+        speed_sq = v @ v
+        if not math.isfinite(q @ q + speed_sq + w @ w):  # NaN/inf in the state or target
+            raise IKError("non-finite measured state or target")
+        if speed_sq > self._hand_speed**2:
+            scale = self._hand_speed / math.sqrt(speed_sq)
+            v, w = v * scale, w * scale
+        self._position_task.target_world = p + self.dt * v
+        self._orientation_task.R_world_frame = pin.exp3(self.dt * w) @ R
+        self._base_speed_constraint.b = self._base_normals @ self._q_in[:2] + self._base_c
+        try:
+            dq = self._solver.solve(False)
+        except RuntimeError as err:
+            raise IKError(f"whole-body QP failed: {err}") from err
+        return dq[self._v_idx] / self.dt

@@ -1,0 +1,206 @@
+"""Loopback Net F/T emulator answering the RDT protocol, for tests and bench runs without a sensor.
+
+It listens on UDP ``host:port`` and, on a start command, streams records to the requester at
+``rate_hz`` records per second (one per datagram in real-time mode, ``records_per_packet`` in
+buffered mode). The wrench is a function of the time since ``run()`` began, ``[f (N); tau (N·m)]``
+in the sensor frame S, sent in counts; bias subtracts the current wrench from later records.
+Faults can be injected: lost start commands, dropped records (sequence gaps), a status code, and
+a stuck reading.
+"""
+
+from __future__ import annotations
+
+import select
+import socket
+import threading
+import time
+from collections.abc import Callable
+
+import click
+import numpy as np
+
+from balancebot.drivers import rdt
+
+MAX_CATCH_UP = 10  # records of backlog sent at once before the schedule is reset
+WrenchFn = Callable[[float], np.ndarray]  # t [s] since run() began -> wrench_S (6,) N, N·m
+
+
+def zero_wrench(t: float) -> np.ndarray:
+    return np.zeros(6)
+
+
+class NetFTEmulator:
+    """One-client RDT server; ``run(duration_s)`` blocks, ``start()``/``stop()`` use a thread."""
+
+    def __init__(
+        self,
+        host: str = "127.0.0.1",
+        port: int = 49152,
+        *,
+        rate_hz: float = 1000.0,
+        counts_per_force: float = 1.0e6,
+        counts_per_torque: float = 1.0e6,
+        wrench: WrenchFn = zero_wrench,
+        records_per_packet: int = 4,
+    ):
+        self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self._sock.bind((host, port))
+        self._period_s = 1.0 / rate_hz
+        self._scale = np.array([counts_per_force] * 3 + [counts_per_torque] * 3)
+        self._wrench = wrench
+        self._records_per_packet = records_per_packet
+        self._lock = threading.Lock()
+        self._halt = threading.Event()
+        self._thread: threading.Thread | None = None
+        self._client: tuple[str, int] | None = None
+        self._bias_counts = np.zeros(6, dtype=np.int64)
+        self._t0 = time.monotonic()
+        self._streaming = False
+        self._mode = rdt.Command.START_REALTIME
+        self._remaining = 0  # records left to send when a start asked for a finite count
+        self._rdt_sequence = self._ft_sequence = 0
+        self.commands: list[rdt.Command] = []  # every valid command received, in order
+        self._ignore_starts = self._drop = self._status = 0
+        self._stuck: tuple[int, ...] | None = None
+
+    @property
+    def address(self) -> tuple[str, int]:
+        """(host, port) actually bound; port 0 at construction picks a free one."""
+        return self._sock.getsockname()
+
+    def ignore_starts(self, n: int) -> None:
+        """Act as if the next ``n`` start commands were lost on the wire."""
+        with self._lock:
+            self._ignore_starts = n
+
+    def drop_records(self, n: int) -> None:
+        """Skip sending the next ``n`` records (their rdt_sequence numbers are used up)."""
+        with self._lock:
+            self._drop = n
+
+    def set_status(self, status: int) -> None:
+        """Status code of the records from now on (0 = healthy)."""
+        with self._lock:
+            self._status = status
+
+    def set_stuck(self, stuck: bool) -> None:
+        """Freeze the counts at their current value (sequence numbers keep counting)."""
+        with self._lock:
+            self._stuck = self._counts(self._now()) if stuck else None
+
+    def run(self, duration_s: float | None = None) -> None:
+        """Serve until ``duration_s`` elapsed (None: until ``stop()`` or Ctrl-C)."""
+        self._t0 = time.monotonic()
+        deadline = None if duration_s is None else self._t0 + duration_s
+        next_send = self._t0
+        while not self._halt.is_set():
+            now = time.monotonic()
+            if deadline is not None and now >= deadline:
+                return
+            wait = max(0.0, next_send - now) if self._streaming else 0.05
+            readable, _, _ = select.select([self._sock], [], [], min(wait, 0.05))
+            if readable:
+                data, sender = self._sock.recvfrom(64)
+                if self._handle(data, sender):
+                    next_send = time.monotonic()
+            now = time.monotonic()
+            if self._streaming and now >= next_send:
+                due = 1 + int((now - next_send) / self._period_s)  # records due by now
+                if due > MAX_CATCH_UP:  # stalled (e.g. a debugger): resume, do not flood
+                    next_send, due = now, 1
+                batches = -(-due // self._batch)  # whole datagrams
+                next_send += self._period_s * self._send(self._batch * batches)
+
+    def start(self) -> NetFTEmulator:
+        """Serve in a background thread (tests only)."""
+        self._halt.clear()
+        self._thread = threading.Thread(target=self.run, name="netft-emulator", daemon=True)
+        self._thread.start()
+        return self
+
+    def stop(self) -> None:
+        """Stop the background thread and close the socket."""
+        self._halt.set()
+        if self._thread is not None:
+            self._thread.join(timeout=2.0)
+            self._thread = None
+        self._sock.close()
+
+    def __enter__(self) -> NetFTEmulator:
+        return self.start()
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
+
+    @property
+    def _batch(self) -> int:
+        return self._records_per_packet if self._mode == rdt.Command.START_BUFFERED else 1
+
+    def _now(self) -> float:
+        return time.monotonic() - self._t0
+
+    def _counts(self, t: float) -> tuple[int, ...]:
+        raw = np.round(np.asarray(self._wrench(t), dtype=float) * self._scale).astype(np.int64)
+        return tuple(int(c) for c in np.clip(raw - self._bias_counts, -(2**31), 2**31 - 1))
+
+    def _handle(self, data: bytes, sender: tuple[str, int]) -> bool:
+        """Apply one request; True when a stream (re)started."""
+        try:
+            command, sample_count = rdt.parse_request(data)
+        except rdt.RdtParseError:
+            return False
+        self.commands.append(command)
+        if command == rdt.Command.STOP:
+            self._streaming = False
+        elif command == rdt.Command.BIAS:
+            with self._lock:
+                self._bias_counts = self._bias_counts + np.asarray(self._counts(self._now()))
+        elif command in (rdt.Command.START_REALTIME, rdt.Command.START_BUFFERED):
+            with self._lock:
+                if self._ignore_starts > 0:
+                    self._ignore_starts -= 1
+                    return False
+            self._client, self._mode, self._streaming = sender, command, True
+            self._remaining, self._rdt_sequence = sample_count, 0
+            return True
+        return False
+
+    def _send(self, n: int) -> int:
+        """Generate ``n`` records, send the undropped ones ``_batch`` per datagram; n generated."""
+        records = []
+        generated = 0
+        with self._lock:
+            for _ in range(n):
+                generated += 1
+                self._rdt_sequence = (self._rdt_sequence + 1) % rdt.SEQUENCE_MODULUS
+                self._ft_sequence = (self._ft_sequence + 1) % rdt.SEQUENCE_MODULUS
+                counts = self._stuck if self._stuck is not None else self._counts(self._now())
+                if self._drop > 0:
+                    self._drop -= 1
+                else:
+                    records.append(
+                        rdt.RdtRecord(self._rdt_sequence, self._ft_sequence, self._status, counts)
+                    )
+                if self._remaining and self._rdt_sequence >= self._remaining:
+                    self._streaming = False
+                    break
+        if self._client is not None:
+            for i in range(0, len(records), self._batch):
+                self._sock.sendto(rdt.pack_records(records[i : i + self._batch]), self._client)
+        return generated
+
+
+@click.command("netft")
+@click.option("--host", default="127.0.0.1", show_default=True, help="Interface to listen on.")
+@click.option("--port", default=49152, show_default=True, help="UDP port to listen on.")
+@click.option("--rate", default=1000.0, show_default=True, help="Records per second [Hz].")
+def emulate_netft(host: str, port: int, rate: float) -> None:
+    """Emulate an ATI Net F/T (RDT over UDP) streaming a zero wrench, 1e6 counts per unit."""
+    emulator = NetFTEmulator(host, port, rate_hz=rate)
+    click.echo(f"Net F/T emulator on {host}:{emulator.address[1]} at {rate:g} Hz (Ctrl-C stops)")
+    try:
+        emulator.run()
+    except KeyboardInterrupt:
+        pass
+    finally:
+        emulator.stop()
