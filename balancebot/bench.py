@@ -15,7 +15,7 @@ from balancebot.interfaces import HumanSample, WrenchReading
 from balancebot.kinematic_robot import KinematicRobot
 from balancebot.loop import GRAVITY, ControlTick
 from balancebot.profiles import RobotProfile, SubjectProfile
-from balancebot.robot_model import URDF_PATH, initial_configuration
+from balancebot.robot_model import URDF_PATH, base_q_for_handle
 
 
 @dataclass(frozen=True)
@@ -62,7 +62,8 @@ def bench_tick(
     dt = robot.control.dt
     tick = ControlTick(robot, subject, strategy, URDF_PATH)
     wb = tick.wholebody
-    q0 = initial_configuration(robot, hand_W=np.array([0.3, -0.18, 1.0]))
+    arm_q = np.array(robot.ik.preferred_arm_q)
+    q0 = np.r_[base_q_for_handle(np.array([0.3, -0.18]), arm_q), arm_q]
     sim_robot = KinematicRobot(q0, dt, wb.q_min, wb.q_max)
     m_handle = robot.wrench.handle_mass
 

@@ -83,7 +83,12 @@ class Setpoint:
     m_p: np.ndarray  # (6,)
     d_p: np.ndarray  # (6,)
     k_p: np.ndarray  # (6,)
-    wrench_extra_W: np.ndarray | None = None  # (6,) added force field (HWA wall), N and N·m
+    wrench_extra_W: np.ndarray | None = None  # (6,) added force field, N and N·m
+    # Unilateral floor on the admittance state (HWA): below ``floor_z_W`` the admittance adds
+    # F_z = max(0, floor_stiffness·(floor_z_W − z_d) − floor_damping·ż_d); needs p3 = z.
+    floor_z_W: float | None = None  # m, None = no floor
+    floor_stiffness: float = 0.0  # N/m
+    floor_damping: float = 0.0  # N·s/m
 
 
 @dataclass(frozen=True)

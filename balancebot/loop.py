@@ -42,6 +42,7 @@ from balancebot.interfaces import (
 )
 from balancebot.profiles import RobotProfile, SubjectProfile
 from balancebot.recording import RunLog
+from balancebot.robot_model import T_S_HANDLE
 
 GRAVITY = 9.81  # m/s²
 
@@ -77,7 +78,7 @@ class ControlTick:
         self.admittance = Admittance(self.dt)
         self.wholebody = WholeBody(urdf_path, robot)
         self.safety = SafetyFilter(robot)
-        self.wrench = WrenchProcessor(robot.wrench, self.dt, self.wholebody.p_S_handle)
+        self.wrench = WrenchProcessor(robot.wrench, self.dt, T_S_HANDLE[:3, 3])
         self.force_cap_N = robot.safety.force_cap_body_weight * subject.mass * GRAVITY
         self._wrench_W = np.zeros(6)
         self._last_reading_t = -math.inf
@@ -119,9 +120,10 @@ class ControlTick:
         if reading is not None:
             try:
                 self._wrench_W = self.wrench.update(reading, T_W_S[:3, :3])
-                self._last_reading_t = t
             except DriverError as err:
                 fault = f"ft_fault: {err}"
+            if self.wrench.last_good_t == reading.t:
+                self._last_reading_t = t
         if not fault and t - self._last_reading_t > self.robot.safety.ft_stale_s:
             fault = "ft_stale"
         if fault and not self.safety.stopping:

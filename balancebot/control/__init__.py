@@ -1,0 +1,1 @@
+"""Control stages: wrench processing, strategies (reference generator), admittance, whole body."""

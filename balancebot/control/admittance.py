@@ -1,0 +1,140 @@
+"""6-DoF admittance in the world frame W (DESIGN §2.2).
+
+    M ẍ_d + D ẋ_d + K (x_d − x_ref) = λ_h + λ_extra,   M = H diag(m_p) Hᵀ (same for D, K),
+    H = diag(R_WP, R_WP),
+
+with ``x_d`` the desired handle pose, the orientation error the rotation vector
+``log(R_d R_refᵀ)`` in W and ``ẋ_d = [v; ω]`` in W. In principal coordinates
+``y = Hᵀ (x_d − x_ref)`` the six axes decouple into ``m ÿ + d ẏ + k y = f``; each tick advances
+every axis exactly, with the wrench held over the tick (zero-order hold), so the step response is
+the closed-form mass–spring–damper at the sample instants for any dt. For the rotational axes the
+error rate is taken as ω: exact for a rotation about a fixed axis, and with K = 0; otherwise the
+neglected log-map Jacobian is a small-error approximation. ``Target.T_W_d`` is read-only.
+
+An optional unilateral floor (``Setpoint.floor_z_W``, the HWA wall) acts on the admittance state
+along p3 = z: while ``z_d`` is below the floor and the floor force would push up, the floor's
+stiffness and damping join the z axis for that tick and are integrated exactly too (implicitly),
+so a stiff floor is stable at any dt.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio
+
+from balancebot.interfaces import Setpoint, Target
+
+_SMALL_PHASE = 1e-6  # |r| below which sinh(r)/r, sin(r)/r use their series
+_SMALL_DAMPING = 1e-4  # d·dt/m below which the k = 0 gain uses its series
+_SMALL_STIFFNESS = 1e-9  # k·dt²/m below which the k = 0 gain is exact to that order
+
+
+def zoh_gains(
+    m: np.ndarray, d: np.ndarray, k: np.ndarray, dt: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Per-axis gains ``(α1, γ1)`` of the exact one-tick step of ``m ÿ + d ẏ + k y = f``.
+
+    With ``a = k/m``, ``b = d/m``, ``g = (f − k y)/m`` and f constant over the tick:
+    ``Δy = α1 ẏ + γ1 g`` and ``Δẏ = α1 (g − b ẏ) − a γ1 ẏ``. ``α1`` is the velocity impulse
+    response at dt, ``γ1`` its integral; both stay exact through k = 0 and critical damping.
+    """
+    if np.any(m <= 0) or np.any(d < 0) or np.any(k < 0):
+        raise ValueError(f"admittance needs m > 0, d ≥ 0, k ≥ 0; got m={m}, d={d}, k={k}")
+    a = k / m
+    beta = 0.5 * d / m
+    q = (beta**2 - a) * dt**2  # > 0 over-damped, 0 critical, < 0 under-damped
+    r = np.sqrt(np.abs(q))
+    r_safe = np.where(r > 0.0, r, 1.0)
+    over = q >= 0.0
+    cos_like = np.where(over, np.cosh(r), np.cos(r))
+    sinc_like = np.where(
+        r > _SMALL_PHASE, np.where(over, np.sinh(r_safe), np.sin(r_safe)) / r_safe, 1.0 + q / 6.0
+    )
+    decay = np.exp(-beta * dt)
+    alpha0 = decay * (cos_like + beta * dt * sinc_like)
+    alpha1 = decay * dt * sinc_like
+    x = 2.0 * beta * dt
+    x_safe = np.where(x > _SMALL_DAMPING, x, 1.0)
+    gamma1_free = dt**2 * np.where(
+        x > _SMALL_DAMPING, (x + np.expm1(-x)) / x_safe**2, 0.5 - x / 6.0 + x**2 / 24.0
+    )
+    stiff = a * dt**2 > _SMALL_STIFFNESS
+    gamma1 = np.where(stiff, (1.0 - alpha0) / np.where(stiff, a, 1.0), gamma1_free)
+    return alpha1, gamma1
+
+
+class Admittance:
+    """Admittance state ``x_d``, ``ẋ_d`` in W, advanced by ``step`` every dt [s]."""
+
+    def __init__(self, dt: float):
+        if dt <= 0.0:
+            raise ValueError(f"dt must be > 0, got {dt}")
+        self.dt = dt
+        self._T_W_d: np.ndarray | None = None
+        # rows: position error, rotation error, v, ω (the state's twist), f, τ; all in W
+        self._stack = np.zeros((6, 3))
+        self._T_template = np.eye(4)
+        self._gains_key: tuple[bytes, bytes, bytes] | None = None
+        self._gains = np.zeros((12, 18))
+
+    def reset(self, T_W_handle: np.ndarray) -> None:
+        """Bumpless start: x_d = the measured handle pose, ẋ_d = 0."""
+        self._T_W_d = np.array(T_W_handle, dtype=float)
+        self._stack[2:4] = 0.0
+
+    def step(self, wrench_W: np.ndarray, setpoint: Setpoint) -> Target:
+        """Advance one tick under the human wrench ``[f (N); τ (N·m)]`` in W about the handle."""
+        T_W_d = self._T_W_d
+        if T_W_d is None:
+            raise RuntimeError("Admittance.step() before reset()")
+        R_WP = setpoint.R_WP
+        T_W_ref = setpoint.T_W_ref
+        stack = self._stack
+        np.subtract(T_W_d[:3, 3], T_W_ref[:3, 3], out=stack[0])
+        if setpoint.k_p[3:].any():  # the rotation error only acts through a rotational spring
+            stack[1] = pinocchio.log3(T_W_d[:3, :3].dot(T_W_ref[:3, :3].T))
+        else:
+            stack[1] = 0.0
+        stack[4:6] = wrench_W.reshape(2, 3)
+        if setpoint.wrench_extra_W is not None:
+            stack[4:6] += setpoint.wrench_extra_W.reshape(2, 3)
+        principal = stack.dot(R_WP)  # rows y (6), ẏ (6), f (6) along p1 p2 p3
+        d_p, k_p = setpoint.d_p, setpoint.k_p
+        if self._floor_in_contact(setpoint):
+            d_p, k_p = d_p.copy(), k_p.copy()
+            d_p[2] += setpoint.floor_damping
+            k_p[2] += setpoint.floor_stiffness
+            principal[4, 2] += setpoint.floor_stiffness * (setpoint.floor_z_W - T_W_ref[2, 3])
+        update = self._gains_for(setpoint.m_p, d_p, k_p).dot(principal.ravel())  # Δy, ẏ'
+        world = update.reshape(4, 3).dot(R_WP.T)  # rows Δp, Δθ, v, ω in W
+        stack[2:4] = world[2:4]
+        T_W_next = self._T_template.copy()
+        T_W_next[:3, :3] = pinocchio.exp3(world[1]).dot(T_W_d[:3, :3])
+        T_W_next[:3, 3] = T_W_d[:3, 3] + world[0]
+        T_W_next.flags.writeable = False  # shared with the returned Target
+        self._T_W_d = T_W_next
+        return Target(T_W_d=T_W_next, twist_W=world[2:4].ravel())
+
+    def _floor_in_contact(self, setpoint: Setpoint) -> bool:
+        """True when z_d is below the floor and K_w (z_th − z_d) − D_w ż_d > 0."""
+        if setpoint.floor_z_W is None:
+            return False
+        if abs(setpoint.R_WP[2, 2] - 1.0) > 1e-9:
+            raise ValueError("a floor needs the principal axis p3 = z (R_WP[:, 2] = [0, 0, 1])")
+        depth = setpoint.floor_z_W - self._T_W_d[2, 3]
+        push = setpoint.floor_stiffness * depth - setpoint.floor_damping * self._stack[2, 2]
+        return depth > 0.0 and push > 0.0
+
+    def _gains_for(self, m_p: np.ndarray, d_p: np.ndarray, k_p: np.ndarray) -> np.ndarray:
+        """(12, 18) map (y, ẏ, f) → (Δy, ẏ'), block-diagonal per axis; cached per parameters."""
+        key = (m_p.tobytes(), d_p.tobytes(), k_p.tobytes())
+        if key != self._gains_key:
+            alpha1, gamma1 = zoh_gains(m_p, d_p, k_p, self.dt)
+            a, b = k_p / m_p, d_p / m_p
+            blocks = (
+                (-a * gamma1, alpha1, gamma1 / m_p),
+                (-a * alpha1, 1.0 - b * alpha1 - a * gamma1, alpha1 / m_p),
+            )
+            self._gains = np.block([[np.diag(g) for g in row] for row in blocks])
+            self._gains_key = key
+        return self._gains

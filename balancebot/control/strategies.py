@@ -1,0 +1,342 @@
+"""Reference generators (DESIGN §2.3): from the balance state to the admittance setpoint.
+
+Each strategy produces only ``(x_ref, R_WP, m_p, d_p, k_p)`` (and, for HWA, a floor) for
+:class:`balancebot.control.admittance.Admittance`. Frames: W (z up); poses 4×4 ``T_W_*``;
+the principal frame ``R_WP = [p1 p2 p3]``. Stiffness is never switched: it follows a
+:class:`StiffnessRamp` in over ``strategy.stiffness_ramp_s`` when {2} starts and out after
+re-entry, with ``x_ref`` and ``R_WP`` frozen during the ramp-out. On stale balance data
+(``fresh`` False) no state transition is taken.
+"""
+
+from __future__ import annotations
+
+import abc
+import dataclasses
+import math
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+import pinocchio
+
+from balancebot.errors import UsageError
+from balancebot.interfaces import BalanceState, DzState, Setpoint
+from balancebot.profiles import AdmittanceSection, RobotProfile
+
+STRATEGIES = ("transparent", "fsa", "mba", "hwa")
+
+P1_MIN_OFFSET_M = 1e-3  # FSA: below this ‖r − r*‖ the direction p1 keeps its last value
+_E_Z = np.array([0.0, 0.0, 1.0])
+_E_X = np.array([1.0, 0.0, 0.0])
+
+
+class Strategy(Protocol):
+    def reset(self, T_W_handle: np.ndarray, t: float) -> None:
+        """Start (or restart) at the measured handle pose, time t [s]: stable law, no history."""
+
+    def update(
+        self, balance: BalanceState, T_W_handle: np.ndarray, v_W_handle: np.ndarray, t: float
+    ) -> Setpoint:
+        """Setpoint for this tick from the balance state and the measured handle pose/twist."""
+
+
+def _read_only(values: tuple[float, ...] | np.ndarray) -> np.ndarray:
+    array = np.array(values, dtype=float)
+    array.flags.writeable = False
+    return array
+
+
+_ZERO6 = _read_only(np.zeros(6))
+_IDENTITY3 = _read_only(np.eye(3))
+
+
+def stable_setpoint(T_W_handle: np.ndarray, law: AdmittanceSection) -> Setpoint:
+    """The stable-state law: K = 0, the profile's mass and damping per W axis (R_WP = I)."""
+    return Setpoint(
+        T_W_ref=np.array(T_W_handle, dtype=float),
+        R_WP=_IDENTITY3,
+        m_p=_read_only(law.mass),
+        d_p=_read_only(law.damping),
+        k_p=_ZERO6,
+    )
+
+
+def hold_setpoint(T_W_handle: np.ndarray, robot: RobotProfile) -> Setpoint:
+    """Stiff hold at ``T_W_handle`` (mocap stale during assistance, force cap).
+
+    Translational stiffness ``safety.hold_stiffness`` [N/m]; each axis i gets
+    ``k_i = hold_stiffness·m_i/m_1`` (the same natural frequency on all six axes, so the
+    rotational stiffness in N·m/rad follows from the rotational inertia) and is critically
+    damped, ``d_i = 2·sqrt(k_i·m_i)``. Call once when the hold starts and reuse the result.
+    """
+    m_p = np.array(robot.admittance.mass, dtype=float)
+    k_p = robot.safety.hold_stiffness * m_p / m_p[0]
+    return Setpoint(
+        T_W_ref=np.array(T_W_handle, dtype=float),
+        R_WP=_IDENTITY3,
+        m_p=_read_only(m_p),
+        d_p=_read_only(2.0 * np.sqrt(k_p * m_p)),
+        k_p=_read_only(k_p),
+    )
+
+
+def principal_frame(p1_W: np.ndarray) -> np.ndarray:
+    """``R_WP = [p1 p2 p3]``: p2 = unit(e_z × p1) (e_x × p1 when p1 is near vertical), p3 = p1 × p2.
+
+    For a horizontal p1 this gives p3 = z.
+    """
+    p1 = p1_W / math.sqrt(p1_W.dot(p1_W))
+    p2 = pinocchio.skew(_E_Z if abs(p1[2]) < 0.9 else _E_X).dot(p1)
+    p2 /= math.sqrt(p2.dot(p2))
+    return np.array((p1, p2, pinocchio.skew(p1).dot(p2))).T
+
+
+class StiffnessRamp:
+    """Level s ∈ [0, 1] moving toward 0 or 1 at rate 1/duration_s, shaped by 3φ² − 2φ³.
+
+    Reversing mid-way continues from the current level, so s is continuous and
+    ``|Δs| ≤ 1.5·Δt/duration_s`` between any two calls.
+    """
+
+    def __init__(self, duration_s: float):
+        self.duration_s = duration_s
+        self.reset()
+
+    def reset(self) -> None:
+        self._phase0, self._t0, self._rising = 0.0, 0.0, False
+
+    def set_rising(self, rising: bool, t: float) -> None:
+        self._phase0, self._t0, self._rising = self._phase(t), t, rising
+
+    def _phase(self, t: float) -> float:
+        step = max(0.0, t - self._t0) / self.duration_s
+        return min(1.0, self._phase0 + step) if self._rising else max(0.0, self._phase0 - step)
+
+    def level(self, t: float) -> float:
+        phase = self._phase(t)
+        return phase * phase * (3.0 - 2.0 * phase)
+
+
+@dataclass(frozen=True)
+class Mirror:
+    """MBA geometry in W: the CoP mirrored across the crossed DZ edge line."""
+
+    cop_mirrored_W: np.ndarray  # (2,) m
+    distance_m: float  # Δc_p, CoP to the line
+    p1_W: np.ndarray  # (3,) horizontal unit vector (c_pm − c_p)/‖·‖ (inward normal on the line)
+
+
+def inward_normal(edge_W: tuple[np.ndarray, np.ndarray], dz_W: np.ndarray) -> np.ndarray:
+    """(2,) unit normal of the edge line pointing toward the DZ (its vertex mean)."""
+    a, b = np.asarray(edge_W[0], dtype=float), np.asarray(edge_W[1], dtype=float)
+    direction = (b - a) / np.linalg.norm(b - a)
+    normal = np.array([-direction[1], direction[0]])
+    return normal if np.dot(np.mean(dz_W, axis=0) - a, normal) >= 0.0 else -normal
+
+
+def mirror_cop(cop_W: np.ndarray, point_W: np.ndarray, normal_in_W: np.ndarray) -> Mirror:
+    """Mirror the CoP across the line through ``point_W`` with unit inward normal (all W, m)."""
+    inside = float(np.dot(cop_W - point_W, normal_in_W))  # > 0 on the DZ side
+    mirrored = cop_W - 2.0 * inside * normal_in_W
+    p1 = -normal_in_W if inside > 0.0 else normal_in_W
+    return Mirror(mirrored, abs(inside), np.array([p1[0], p1[1], 0.0]))
+
+
+def crossed_edge(balance: BalanceState) -> tuple[np.ndarray, np.ndarray]:
+    """The DZ edge crossed at {1}: ``balance.edge_W``, else the DZ edge nearest to the CoP."""
+    if balance.edge_W is not None:
+        return balance.edge_W
+    dz = np.asarray(balance.dz_W, dtype=float)
+    ends = np.roll(dz, -1, axis=0)
+    seg = ends - dz
+    along = np.clip(np.einsum("ij,ij->i", balance.cop_W - dz, seg) / np.sum(seg**2, axis=1), 0, 1)
+    gaps = np.linalg.norm(dz + along[:, None] * seg - balance.cop_W, axis=1)
+    i = int(np.argmin(gaps))
+    return dz[i], ends[i]
+
+
+class Transparent:
+    """No assistance: always the stable law at the measured pose (stateless)."""
+
+    def __init__(self, robot: RobotProfile):
+        self._law = robot.admittance
+
+    def reset(self, T_W_handle: np.ndarray, t: float) -> None:
+        """Nothing to reset."""
+
+    def update(
+        self, balance: BalanceState, T_W_handle: np.ndarray, v_W_handle: np.ndarray, t: float
+    ) -> Setpoint:
+        return stable_setpoint(T_W_handle, self._law)
+
+
+class HorizontalWall:
+    """HWA: a unilateral floor at ``z_th = z_start − hwa.threshold_drop`` (our parameters).
+
+    Ignores the human state. Horizontally and above the floor the stable law applies; below it
+    the admittance adds ``F_z = max(0, K_w (z_th − z_d) − D_w ż_d)``. The floor acts on the
+    admittance state z_d, not on the measured handle height: inside the admittance it is
+    integrated implicitly with the state it pushes on, so a 2·10⁴ N/m floor stays stable and
+    noise-free whatever the tick, and it does not depend on the robot's tracking lag (the
+    measured handle follows z_d through the whole-body IK).
+    """
+
+    def __init__(self, robot: RobotProfile):
+        self._law = robot.admittance
+        self._hwa = robot.strategy.hwa
+        self._z_floor_W = 0.0
+
+    def reset(self, T_W_handle: np.ndarray, t: float) -> None:
+        self._z_floor_W = float(T_W_handle[2, 3]) - self._hwa.threshold_drop
+
+    def update(
+        self, balance: BalanceState, T_W_handle: np.ndarray, v_W_handle: np.ndarray, t: float
+    ) -> Setpoint:
+        return dataclasses.replace(
+            stable_setpoint(T_W_handle, self._law),
+            floor_z_W=self._z_floor_W,
+            floor_stiffness=self._hwa.wall_stiffness,
+            floor_damping=self._hwa.wall_damping,
+        )
+
+
+class _SpringAssistance(abc.ABC):
+    """Shared FSA/MBA logic: anchor at {1}, spring k_p1 along p1 in {2}, ramps in and out.
+
+    The spring setpoint at ramp level s: ``k_p = diag(s·k_p1, 0, …)``,
+    ``d_p1 = d_1 + s·(2·sqrt(k_p1·m_p1) − d_1)`` (d_1 the stable damping), the rest stable.
+    A new exit ({1} after stable) takes a new anchor only once the previous ramp-out finished;
+    leaving again during a ramp-out resumes the previous assistance.
+    """
+
+    def __init__(self, robot: RobotProfile):
+        self._law = robot.admittance
+        self._m_p = _read_only(robot.admittance.mass)
+        self._k_p1 = robot.strategy.k_p1
+        self._ramp = StiffnessRamp(robot.strategy.stiffness_ramp_s)
+        self._assisting = False
+        self._previous_state = DzState.STABLE
+        self._frozen: tuple[np.ndarray, np.ndarray] = (np.eye(4), _E_X)
+
+    def reset(self, T_W_handle: np.ndarray, t: float) -> None:
+        self._ramp.reset()
+        self._assisting = False
+        self._previous_state = DzState.STABLE
+
+    def update(
+        self, balance: BalanceState, T_W_handle: np.ndarray, v_W_handle: np.ndarray, t: float
+    ) -> Setpoint:
+        if balance.fresh:
+            self._decide(balance, T_W_handle, t)
+        level = self._ramp.level(t)
+        if self._assisting:
+            self._frozen = self._reference(balance, T_W_handle)
+        elif level == 0.0:
+            return stable_setpoint(T_W_handle, self._law)
+        T_W_ref, p1_W = self._frozen
+        return self._spring_setpoint(T_W_ref, p1_W, level)
+
+    def _decide(self, balance: BalanceState, T_W_handle: np.ndarray, t: float) -> None:
+        exited = self._previous_state == DzState.STABLE and balance.state != DzState.STABLE
+        self._previous_state = balance.state
+        if exited and self._ramp.level(t) == 0.0:
+            self._anchor(balance, T_W_handle)
+        if balance.state == DzState.OUTSIDE and not self._assisting:
+            self._assisting = True
+            self._ramp.set_rising(True, t)
+        elif balance.state == DzState.STABLE and self._assisting:
+            self._assisting = False
+            self._ramp.set_rising(False, t)
+
+    def _spring_setpoint(self, T_W_ref: np.ndarray, p1_W: np.ndarray, level: float) -> Setpoint:
+        d_p = np.array(self._law.damping, dtype=float)
+        d_p[0] += level * (2.0 * np.sqrt(self._k_p1 * self._m_p[0]) - d_p[0])
+        k_p = np.zeros(6)
+        k_p[0] = level * self._k_p1
+        return Setpoint(T_W_ref, principal_frame(p1_W), self._m_p, d_p, k_p)
+
+    @abc.abstractmethod
+    def _anchor(self, balance: BalanceState, T_W_handle: np.ndarray) -> None:
+        """Condition {1}: store what the assistance refers to."""
+
+    @abc.abstractmethod
+    def _reference(
+        self, balance: BalanceState, T_W_handle: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Condition {2}: ``(T_W_ref, p1_W)`` for this tick."""
+
+
+class FixedSpring(_SpringAssistance):
+    """FSA: ``x_ref = x*`` (the handle pose at {1}), ``p1 = (r − r*)/‖r − r*‖``.
+
+    While ``‖r − r*‖ < P1_MIN_OFFSET_M`` p1 keeps its last value; at the exit instant it is the
+    horizontal normal of the crossed DZ edge (pointing into the DZ; the sign of p1 is immaterial).
+    """
+
+    def __init__(self, robot: RobotProfile):
+        super().__init__(robot)
+        self._T_W_star = np.eye(4)
+        self._p1_W = _E_X
+
+    def _anchor(self, balance: BalanceState, T_W_handle: np.ndarray) -> None:
+        self._T_W_star = np.array(T_W_handle, dtype=float)
+        normal = inward_normal(crossed_edge(balance), balance.dz_W)
+        self._p1_W = np.array([normal[0], normal[1], 0.0])
+
+    def _reference(
+        self, balance: BalanceState, T_W_handle: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        offset_W = T_W_handle[:3, 3] - self._T_W_star[:3, 3]
+        norm = math.sqrt(offset_W.dot(offset_W))
+        if norm >= P1_MIN_OFFSET_M:
+            self._p1_W = offset_W / norm
+        return self._T_W_star, self._p1_W
+
+
+class MirroredBalance(_SpringAssistance):
+    """MBA: the edge crossed at {1} is the mirror line; ``x_ref = [r + 2·Δc_p·p1 ; θ]``.
+
+    r and θ are the measured handle position and orientation; Δc_p and p1 come from
+    :func:`mirror_cop` (kept from the last fresh sample when the mocap is stale). With the
+    handle tracking x_d the rendered force is ≈ ``2·k·Δc_p·p1``: it fades as the CoP returns.
+    """
+
+    def __init__(self, robot: RobotProfile):
+        super().__init__(robot)
+        self._line_point_W = np.zeros(2)
+        self._normal_in_W = np.array([1.0, 0.0])
+        self._mirror = Mirror(np.zeros(2), 0.0, _E_X)
+
+    def _anchor(self, balance: BalanceState, T_W_handle: np.ndarray) -> None:
+        edge = crossed_edge(balance)
+        self._line_point_W = np.asarray(edge[0], dtype=float)
+        self._normal_in_W = inward_normal(edge, balance.dz_W)
+        self._mirror = mirror_cop(balance.cop_W, self._line_point_W, self._normal_in_W)
+
+    def _reference(
+        self, balance: BalanceState, T_W_handle: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        if balance.fresh:
+            self._mirror = mirror_cop(balance.cop_W, self._line_point_W, self._normal_in_W)
+        T_W_ref = np.array(T_W_handle, dtype=float)
+        T_W_ref[:3, 3] += 2.0 * self._mirror.distance_m * self._mirror.p1_W
+        return T_W_ref, self._mirror.p1_W
+
+
+_CLASSES = {
+    "transparent": Transparent,
+    "fsa": FixedSpring,
+    "mba": MirroredBalance,
+    "hwa": HorizontalWall,
+}
+
+
+def make_strategy(name: str, robot: RobotProfile) -> Strategy:
+    """The strategy called ``name`` (one of ``STRATEGIES``) with the robot profile's gains."""
+    try:
+        cls = _CLASSES[name]
+    except KeyError:
+        raise UsageError(
+            f"unknown strategy {name!r}; choose one of: {', '.join(STRATEGIES)}"
+        ) from None
+    return cls(robot)
