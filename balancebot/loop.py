@@ -198,12 +198,19 @@ class LoopSummary:
     tick_us_p99: float = 0.0
 
 
+@dataclass(frozen=True)
+class Roles:
+    """The four objects the loop talks to (hardware drivers, emulators or the plant)."""
+
+    mocap: MocapSource
+    wrench_source: WrenchSource
+    robot: Robot
+    clock: Clock
+
+
 def run_loop(
     tick: ControlTick,
-    mocap: MocapSource,
-    wrench_source: WrenchSource,
-    robot: Robot,
-    clock: Clock,
+    roles: Roles,
     log: RunLog,
     duration_s: float,
     done: Callable[[], bool] | None = None,
@@ -214,6 +221,7 @@ def run_loop(
     Ctrl-C and driver errors start a controlled stop; the loop keeps ticking until the safety
     filter reports rest, then ``robot.stop()`` is called on every path.
     """
+    mocap, wrench_source, robot, clock = roles.mocap, roles.wrench_source, roles.robot, roles.clock
     summary = LoopSummary()
     tick_us: list[float] = []
     elbow_rad: float | None = None

@@ -1,0 +1,1 @@
+"""Sensor and robot drivers: wire protocols, the receivers the loop polls, loopback emulators."""
