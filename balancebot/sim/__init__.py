@@ -1,0 +1,1 @@
+"""Simulated experiment: virtual subjects, the simulated person and the PyBullet plant."""

@@ -1,0 +1,423 @@
+"""The simulated person in PyBullet: feet fixed, ankle pitch, straight body, shoulder and elbow.
+
+World frame W = feet frame F: origin on the floor midway between the ankles, x the way the
+person faces, z up. Joint angles (rad): ``lean`` about +y at the ankle (> 0 leans forward),
+``shoulder`` and ``elbow`` about −y (> 0 = flexion: the arm swings forward, the elbow bends).
+Absolute segment angles from the downward vertical, forward positive:
+``β1 = shoulder − lean`` (upper arm), ``β2 = shoulder + elbow − lean`` (forearm + hand).
+
+Ankle torque (on the body, about +y), per physics step:
+``τ = J θ̈_r − G(θ_r) − K_int(θ − θ_r) − B_int(θ̇ − θ̇_r) − K_P e(t − τ_d) − K_D ė(t − τ_d) + n``,
+``e = θ − θ_r``: inertial and gravity feed-forward at the reference lean ``θ_r`` (the person
+knows their body; J about the ankle, centripetal terms neglected), intrinsic stiffness and
+damping about the reference, the delayed neural PD with velocity feed-forward (sim_lessons
+pitfall 1), slow sway noise ``n``. Then the capacity limit of a loss
+of balance (behaviour) and the foot bound: the true CoP ``x_p = −τ / F_z`` (ankle level,
+``F_z`` = weight − the hand's upward support; shear × ankle height and foot weight neglected)
+stays between heel and toe. Arm: joint impedance about its posture plus gravity compensation.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+import pybullet as pb
+from pybullet_utils.bullet_client import BulletClient
+
+from balancebot.profiles import SubjectProfile
+from balancebot.sim.anthropometry import DELEVA, SagittalBody, sagittal_body
+from balancebot.sim.behaviour import BehaviourParams, BodyView, Limits, PersonCommand
+
+G = 9.81  # m/s²
+
+
+@dataclass(frozen=True)
+class AnkleGains:
+    """Ankle controller: intrinsic k_int [N·m/rad], b_int [N·m·s/rad]; neural PD k_p, k_d
+    with delay ``delay_s`` [s]."""
+
+    k_int: float
+    b_int: float
+    k_p: float
+    k_d: float
+    delay_s: float
+
+
+@dataclass(frozen=True)
+class LiteratureSet:
+    """An identified ankle-control fit for a body of inertia J about the ankle, mass m, CoM
+    height h (control_sim §4.3)."""
+
+    name: str
+    inertia_kgm2: float
+    mass_kg: float
+    com_height_m: float
+    gains: AnkleGains
+
+    def scaled(self, inertia_kgm2: float, mass_kg: float, com_height_m: float) -> AnkleGains:
+        """Gains for another body: stiffnesses ∝ m·g·h (same fraction of the gravity load),
+        dampings ∝ √(J·m·g·h) (same damping ratio), same delay."""
+        k = mass_kg * com_height_m / (self.mass_kg * self.com_height_m)
+        d = math.sqrt(
+            inertia_kgm2
+            * mass_kg
+            * com_height_m
+            / (self.inertia_kgm2 * self.mass_kg * self.com_height_m)
+        )
+        g = self.gains
+        return AnkleGains(g.k_int * k, g.b_int * d, g.k_p * k, g.k_d * d, g.delay_s)
+
+
+ANKLE_SETS: dict[str, LiteratureSet] = {
+    # PMC5664365 Table 1
+    "A": LiteratureSet("A", 66.0, 75.0, 0.83, AnkleGains(40.5, 68.8, 943.9, 313.5, 0.097)),
+    # JNER 2017, 10.1186/s12984-017-0299-x, Table 3
+    "B": LiteratureSet("B", 80.8, 70.1, 0.99, AnkleGains(94.4, 10.9, 908.2, 591.7, 0.104)),
+}
+
+
+@dataclass(frozen=True)
+class ArmParams:
+    """Holding arm: posture and joint impedance (chosen: no source for grip-holding arm
+    stiffness). Posture puts the hand in front at about waist height, elbow bent ~90°."""
+
+    shoulder_rad: float = -0.2  # slight extension: the elbow a little behind the shoulder
+    elbow_rad: float = 1.6  # flexion
+    shoulder_stiffness_Nm_rad: float = 150.0
+    shoulder_damping_Nms_rad: float = 10.0
+    elbow_stiffness_Nm_rad: float = 100.0
+    elbow_damping_Nms_rad: float = 5.0
+
+
+@dataclass(frozen=True)
+class PersonParams:
+    """A person's balance parameters. Fractions are of the ankle→toe (forward) or
+    ankle→heel (backward) distance; see population.py for how they are drawn."""
+
+    ankle: AnkleGains
+    voluntary_fwd_frac: float = 0.60  # widest voluntary oscillation (real recoverable zone)
+    voluntary_bwd_frac: float = 0.50
+    los_fwd_frac: float = 0.90  # limits of stability (CoM projection → step)
+    los_bwd_frac: float = 0.85
+    quiet_com_x_m: float = 0.04  # CoM projection in quiet stance, in front of the ankle [m]
+    arm: ArmParams = field(default_factory=ArmParams)
+    grip_stiffness_N_m: float = 3000.0  # hand–handle spring (chosen, sim_lessons value)
+    grip_damping_Ns_m: float = 100.0
+    sway_torque_frac_mgh: float = 0.002  # rms ankle torque noise / (m·g·h)
+    sway_corr_s: float = 0.5  # correlation time of that noise [s]
+    behaviour: BehaviourParams = field(default_factory=BehaviourParams)
+
+    def limits(self, subject: SubjectProfile) -> Limits:
+        """The person's limits in F [m] for this subject's feet."""
+        heel = -subject.heel_offset_frac * subject.foot_length
+        toe = heel + subject.foot_length
+        return Limits(
+            heel_x_m=heel,
+            toe_x_m=toe,
+            voluntary_bwd_x_m=self.voluntary_bwd_frac * heel,
+            voluntary_fwd_x_m=self.voluntary_fwd_frac * toe,
+            los_bwd_x_m=self.los_bwd_frac * heel,
+            los_fwd_x_m=self.los_fwd_frac * toe,
+            quiet_x_m=self.quiet_com_x_m,
+        )
+
+
+def pendulum(body: SagittalBody, arm: ArmParams) -> tuple[float, float, float]:
+    """(J about the ankle [kg·m²], mass above the ankle [kg], its CoM height [m]) with the
+    arm in its posture and the body upright."""
+    m1, m2 = body.upper_arm_mass_kg, body.forearm_mass_kg
+    b1, b2 = arm.shoulder_rad, arm.shoulder_rad + arm.elbow_rad
+    s, l1 = body.shoulder_m, body.upper_arm_length_m
+    pts = [
+        (body.body_mass_kg, 0.0, body.body_com_m, body.body_inertia_kgm2),
+        (m1, body.upper_arm_com_m * math.sin(b1), s - body.upper_arm_com_m * math.cos(b1),
+         body.upper_arm_inertia_kgm2),
+        (m2, l1 * math.sin(b1) + body.forearm_com_m * math.sin(b2),
+         s - l1 * math.cos(b1) - body.forearm_com_m * math.cos(b2), body.forearm_inertia_kgm2),
+    ]  # fmt: skip
+    mass = sum(p[0] for p in pts)
+    inertia = sum(i + m * (x * x + z * z) for m, x, z, i in pts)
+    height = math.hypot(sum(m * x for m, x, _, _ in pts), sum(m * z for m, _, z, _ in pts)) / mass
+    return inertia, mass, height
+
+
+class Person:
+    """The person's multibody in ``client`` and its low-level control (module docstring).
+
+    Call ``read()`` then ``control(cmd, hand_force_W)`` once per physics step of ``dt`` [s];
+    ``hand_force_W`` (3,) [N] is the force the handle exerts on the hand. ``rng`` draws the
+    sway noise.
+    """
+
+    def __init__(
+        self,
+        client: BulletClient,
+        subject: SubjectProfile,
+        params: PersonParams,
+        dt: float,
+        rng: np.random.Generator,
+    ):
+        self.client, self.params, self.dt = client, params, dt
+        # Bound once: BulletClient builds a new partial on every attribute access.
+        self._get_joint_states = client.getJointStates
+        self._set_motors = client.setJointMotorControlArray
+        self.body = b = sagittal_body(subject.mass, subject.height, subject.sex)
+        self.limits = params.limits(subject)
+        self._m1, self._m2 = b.upper_arm_mass_kg, b.forearm_mass_kg
+        self._ma = b.mass_above_ankle_kg
+        self.weight_N = self._ma * G
+        foot = DELEVA[subject.sex]["foot"]
+        heel = -subject.heel_offset_frac * subject.foot_length
+        self._foot_x = heel + foot.com_frac * subject.foot_length
+        self._mf = b.feet_mass_kg
+        self._stance = subject.stance_width
+        self.com_y_m = (
+            b.body_mass_kg * b.body_com_y_m - (self._m1 + self._m2) * b.shoulder_y_m
+        ) / (b.mass_kg)
+        self._init_reference_map()
+
+        self.id = client.createMultiBody(
+            baseMass=0.0,
+            baseCollisionShapeIndex=-1,
+            baseVisualShapeIndex=-1,
+            basePosition=[0.0, 0.0, b.ankle_height_m],
+            linkMasses=[b.body_mass_kg, self._m1, self._m2],
+            linkCollisionShapeIndices=[-1, -1, -1],
+            linkVisualShapeIndices=[-1, -1, -1],
+            linkPositions=[
+                [0, 0, 0],
+                [0, -b.shoulder_y_m, b.shoulder_m],
+                [0, 0, -b.upper_arm_length_m],
+            ],
+            linkOrientations=[[0, 0, 0, 1]] * 3,
+            linkInertialFramePositions=[
+                [0, b.body_com_y_m, b.body_com_m],
+                [0, 0, -b.upper_arm_com_m],
+                [0, 0, -b.forearm_com_m],
+            ],
+            linkInertialFrameOrientations=[[0, 0, 0, 1]] * 3,
+            linkParentIndices=[0, 1, 2],
+            linkJointTypes=[pb.JOINT_REVOLUTE] * 3,
+            linkJointAxis=[[0, 1, 0], [0, -1, 0], [0, -1, 0]],
+        )
+        inertias = (b.body_inertia_kgm2, b.upper_arm_inertia_kgm2, b.forearm_inertia_kgm2)
+        for link, inertia in enumerate(inertias):
+            # Only the pitch axis is free; the other diagonal entries do not affect the motion.
+            client.changeDynamics(
+                self.id,
+                link,
+                localInertiaDiagonal=[inertia] * 3,
+                linearDamping=0.0,
+                angularDamping=0.0,
+                jointDamping=0.0,
+            )
+        self._joints = [0, 1, 2]
+        client.setJointMotorControlArray(
+            self.id, self._joints, pb.VELOCITY_CONTROL, forces=[0.0] * 3
+        )
+
+        a = params.arm
+        lean0, _ = self.lean_reference(params.quiet_com_x_m, 0.0)
+        for j, q in zip(self._joints, (lean0, a.shoulder_rad, a.elbow_rad), strict=True):
+            client.resetJointState(self.id, j, q, 0.0)
+        self.q = [lean0, a.shoulder_rad, a.elbow_rad]
+        self.qd = [0.0, 0.0, 0.0]
+        self._trig = self._arm_points(self.q)
+        self._ref_cmd: PersonCommand | None = None
+        self._ref = (0.0, 0.0, 0.0)
+
+        g = params.ankle
+        self._delay_n = max(1, round(g.delay_s / dt))
+        self._err = [(0.0, 0.0)] * self._delay_n
+        self._err_i = 0
+        self._rng = rng
+        self._white = self._rng.standard_normal(4096).tolist()
+        self._white_i = 0
+        inertia, mass, height = pendulum(b, a)
+        self._inertia = inertia
+        self._sway_a = math.exp(-dt / params.sway_corr_s)
+        self._sway_b = (
+            math.sqrt(1.0 - self._sway_a**2) * params.sway_torque_frac_mgh * mass * G * height
+        )
+        self._sway = 0.0
+        self.ankle_torque_Nm = 0.0
+        self.cop_x_m = 0.0
+        self.cop_bound_active = False
+
+    # -- geometry ----------------------------------------------------------------------------
+
+    def _init_reference_map(self) -> None:
+        """M·x_com(θ) = P sin θ + Q cos θ + m_f x_f with the arm in its posture (exact)."""
+        b, a = self.body, self.params.arm
+        b1, b2 = a.shoulder_rad, a.shoulder_rad + a.elbow_rad
+        m1, m2, s, l1 = self._m1, self._m2, b.shoulder_m, b.upper_arm_length_m
+        c1, c2 = b.upper_arm_com_m, b.forearm_com_m
+        p = b.body_mass_kg * b.body_com_m + (m1 + m2) * s
+        p -= m1 * c1 * math.cos(b1) + m2 * (l1 * math.cos(b1) + c2 * math.cos(b2))
+        q = m1 * c1 * math.sin(b1) + m2 * (l1 * math.sin(b1) + c2 * math.sin(b2))
+        self._ref_r, self._ref_gamma = math.hypot(p, q), math.atan2(q, p)
+
+    def lean_reference(self, com_x_m: float, com_vel_m_s: float) -> tuple[float, float]:
+        """Lean angle and rate [rad, rad/s] that put the CoM projection at ``com_x_m`` moving at
+        ``com_vel_m_s`` (arm in its posture)."""
+        b = self.body
+        s = (b.mass_kg * com_x_m - self._mf * self._foot_x) / self._ref_r
+        angle = math.asin(max(-1.0, min(1.0, s))) - self._ref_gamma
+        rate = b.mass_kg * com_vel_m_s / (self._ref_r * math.cos(angle + self._ref_gamma))
+        return angle, rate
+
+    def _arm_points(self, q: list[float]) -> tuple[float, ...]:
+        """sin/cos of the lean, β1, β2."""
+        lean, sh, el = q
+        b1, b2 = sh - lean, sh + el - lean
+        return (
+            math.sin(lean),
+            math.cos(lean),
+            math.sin(b1),
+            math.cos(b1),
+            math.sin(b2),
+            math.cos(b2),
+        )
+
+    def _moments(self, trig: tuple[float, ...]) -> tuple[float, float, float]:
+        """Σ m·x above the ankle [kg·m], and the arm's gravity moments Σ m·x about the shoulder
+        and the elbow (the x of each CoM relative to the joint), from ``_arm_points``."""
+        b = self.body
+        st, _, s1, _, s2, _ = trig
+        m1, m2 = self._m1, self._m2
+        elbow = m2 * b.forearm_com_m * s2
+        shoulder = m1 * b.upper_arm_com_m * s1 + m2 * b.upper_arm_length_m * s1 + elbow
+        ankle = (b.body_mass_kg * b.body_com_m + (m1 + m2) * b.shoulder_m) * st + shoulder
+        return ankle, shoulder, elbow
+
+    def hand_W(self) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
+        """Grip point position [m] and velocity [m/s] in W."""
+        b = self.body
+        st, ct, s1, c1, s2, c2 = self._trig
+        ld, sd, ed = self.qd
+        d1, d2 = sd - ld, sd + ed - ld
+        s, l1, l2 = b.shoulder_m, b.upper_arm_length_m, b.forearm_length_m
+        x = s * st + l1 * s1 + l2 * s2
+        z = b.ankle_height_m + s * ct - l1 * c1 - l2 * c2
+        vx = s * ct * ld + l1 * c1 * d1 + l2 * c2 * d2
+        vz = -s * st * ld + l1 * s1 * d1 + l2 * s2 * d2
+        return (x, -b.shoulder_y_m, z), (vx, 0.0, vz)
+
+    def com_xz(self) -> tuple[float, float, float, float]:
+        """Whole-body CoM (feet included, foot CoM at half the ankle height) in W: x, z [m],
+        ẋ, ż [m/s]."""
+        b = self.body
+        st, ct, s1, c1, s2, c2 = self._trig
+        ld, sd, ed = self.qd
+        d1, d2 = sd - ld, sd + ed - ld
+        mb, m1, m2 = b.body_mass_kg * b.body_com_m, self._m1, self._m2
+        s, l1, k1, k2 = b.shoulder_m, b.upper_arm_length_m, b.upper_arm_com_m, b.forearm_com_m
+        mx, _, _ = self._moments(self._trig)
+        mz = mb * ct + m1 * (s * ct - k1 * c1) + m2 * (s * ct - l1 * c1 - k2 * c2)
+        vx = mb * ct * ld + m1 * (s * ct * ld + k1 * c1 * d1)
+        vx += m2 * (s * ct * ld + l1 * c1 * d1 + k2 * c2 * d2)
+        vz = -mb * st * ld + m1 * (-s * st * ld + k1 * s1 * d1)
+        vz += m2 * (-s * st * ld + l1 * s1 * d1 + k2 * s2 * d2)
+        m = b.mass_kg
+        x = (mx + self._mf * self._foot_x) / m
+        z = b.ankle_height_m + (mz - 0.5 * self._mf * b.ankle_height_m) / m
+        return x, z, vx / m, vz / m
+
+    def com_W(self) -> np.ndarray:
+        """Whole-body CoM in W [m]."""
+        x, z, _, _ = self.com_xz()
+        return np.array([x, self.com_y_m, z])
+
+    def com_vel_W(self) -> np.ndarray:
+        """Whole-body CoM velocity in W [m/s]."""
+        _, _, vx, vz = self.com_xz()
+        return np.array([vx, 0.0, vz])
+
+    def T_W_foot(self, side: int) -> np.ndarray:
+        """MVN foot segment pose (origin at the ankle, x along the foot): side +1 left, −1 right."""
+        T = np.eye(4)
+        T[:3, 3] = (0.0, 0.5 * side * self._stance, self.body.ankle_height_m)
+        return T
+
+    @property
+    def lean_rad(self) -> float:
+        return self.q[0]
+
+    @property
+    def elbow_rad(self) -> float:
+        return self.q[2]
+
+    def view(self, t: float) -> BodyView:
+        x, _, vx, _ = self.com_xz()
+        return BodyView(t, x, vx, self.cop_x_m)
+
+    # -- control -----------------------------------------------------------------------------
+
+    def read(self) -> None:
+        """Refresh the joint state from the simulation."""
+        states = self._get_joint_states(self.id, self._joints)
+        self.q = [s[0] for s in states]
+        self.qd = [s[1] for s in states]
+        self._trig = self._arm_points(self.q)
+
+    def _reference(self, cmd: PersonCommand) -> tuple[float, float, float]:
+        """Lean reference angle, rate, acceleration for ``cmd`` (cached: one per tick)."""
+        if cmd is not self._ref_cmd:
+            ref, rate = self.lean_reference(cmd.com_x_ref_m, cmd.com_vel_ref_m_s)
+            scale = self.body.mass_kg / (self._ref_r * math.cos(ref + self._ref_gamma))
+            self._ref_cmd, self._ref = cmd, (ref, rate, cmd.com_acc_ref_m_s2 * scale)
+        return self._ref
+
+    def _sway_noise(self) -> float:
+        """First-order (AR(1)) low-pass white noise [N·m], drawn in blocks."""
+        if self._white_i == len(self._white):
+            self._white = self._rng.standard_normal(len(self._white)).tolist()
+            self._white_i = 0
+        w = self._white[self._white_i]
+        self._white_i += 1
+        self._sway = self._sway_a * self._sway + self._sway_b * w
+        return self._sway
+
+    def control(self, cmd: PersonCommand, hand_force_W: tuple[float, float, float]) -> None:
+        """Compute and apply the three joint torques for one physics step."""
+        g, a = self.params.ankle, self.params.arm
+        lean, sh, el = self.q
+        ld, sd, ed = self.qd
+        ref, ref_rate, ref_acc = self._reference(cmd)
+        e, ed_err = lean - ref, ld - ref_rate
+        e_del, ed_del = self._err[self._err_i]
+        self._err[self._err_i] = (e, ed_err)
+        self._err_i = (self._err_i + 1) % self._delay_n
+
+        ff, _, _ = self._moments(self._arm_points([ref, sh, el]))
+        tau = (
+            self._inertia * ref_acc
+            - G * ff
+            - g.k_int * e
+            - g.b_int * ed_err
+            - g.k_p * e_del
+            - g.k_d * ed_del
+        )
+        tau += self._sway_noise()
+        d = cmd.fall_direction
+        if -d * tau > cmd.restoring_cap_Nm:
+            tau = -d * cmd.restoring_cap_Nm
+        load = self.weight_N - hand_force_W[2]
+        lim = self.limits
+        if cmd.feet_bound:
+            lo, hi = -lim.toe_x_m * max(load, 0.0), -lim.heel_x_m * max(load, 0.0)
+            self.cop_bound_active = not lo < tau < hi
+            tau = min(max(tau, lo), hi)
+        else:
+            self.cop_bound_active = False
+        self.ankle_torque_Nm = tau
+        self.cop_x_m = -tau / load if load > 0.0 else 0.0
+
+        _, m_sh, m_el = self._moments(self._trig)
+        tau_sh = G * m_sh + a.shoulder_stiffness_Nm_rad * (a.shoulder_rad - sh)
+        tau_sh -= a.shoulder_damping_Nms_rad * sd
+        tau_el = G * m_el + a.elbow_stiffness_Nm_rad * (a.elbow_rad + cmd.elbow_offset_rad - el)
+        tau_el -= a.elbow_damping_Nms_rad * ed
+        self._set_motors(self.id, self._joints, pb.TORQUE_CONTROL, forces=[tau, tau_sh, tau_el])

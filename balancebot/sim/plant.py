@@ -1,0 +1,442 @@
+"""The PyBullet plant: the robot and the simulated person in one world, serving the loop's
+four roles (``mocap``, ``wrench_source``, ``robot``, ``clock``; DESIGN §4).
+
+World W = the person's feet frame F (origin on the floor midway between the ankles, x the way
+the person faces, z up). Physics at ``PHYSICS_DT_S`` with gravity; each control tick
+(``robot_profile.control.dt``) runs the person's behaviour once and several physics steps.
+The robot is the URDF with a fixed base, velocity-controlled (VELOCITY_CONTROL with the URDF
+efforts as max forces, the commanded rates clipped to the URDF speed limits and ramped at the
+profile's acceleration limits), standing in front of the person (base yaw π) with the handle
+where the person's hand is at the start. Hand and handle are coupled by a spring–damper computed
+here, ``F = K (p_handle − p_hand) + D (v_handle − v_hand)``, applied +F to the hand and −F to
+the handle (never a rigid constraint: control_sim §2.4).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+import os
+import sys
+from collections import deque
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pybullet as pb
+from pybullet_utils.bullet_client import BulletClient
+from scipy.optimize import least_squares
+
+from balancebot.interfaces import HumanSample, RobotState, WrenchReading
+from balancebot.profiles import RobotProfile, SubjectProfile
+from balancebot.robot_model import (
+    BASE_YAW_ACCELERATION_MAX,
+    JOINT_NAMES,
+    URDF_PATH,
+    T_B_handle,
+    base_q_for_handle,
+)
+from balancebot.sim.behaviour import Behaviour, PersonCommand
+from balancebot.sim.person import G, Person, PersonParams
+
+PHYSICS_DT_S = 0.001  # 1 kHz physics
+SENSOR_LINK = "ft_sensor"
+HANDLE_LINK = "handle"
+
+
+@dataclass(frozen=True)
+class Truth:
+    """Simulation truth at time ``t`` [s] for logging and analysis (W = F)."""
+
+    t: float
+    cop_F: np.ndarray  # (2,) true CoP [m]
+    com_W: np.ndarray  # (3,) [m]
+    lean_rad: float
+    elbow_rad: float
+    state: str  # behaviour state
+    hand_force_W: np.ndarray  # (3,) force of the handle on the hand [N]
+
+
+@contextlib.contextmanager
+def _c_stdout_silenced() -> Iterator[None]:
+    """PyBullet's C code prints to file descriptor 1 on connect and on a solver switch."""
+    sys.stdout.flush()
+    saved, devnull = os.dup(1), os.open(os.devnull, os.O_WRONLY)
+    try:
+        os.dup2(devnull, 1)
+        yield
+    finally:
+        os.dup2(saved, 1)
+        os.close(saved)
+        os.close(devnull)
+
+
+def arm_q_for_height(z_B: float, arm_q0: np.ndarray) -> np.ndarray:
+    """Arm posture near ``arm_q0`` whose handle is ``z_B`` [m] above the base floor, at the
+    same forward reach and tool orientation: shoulder_lift and elbow move, wrist_1 takes
+    their sum back so the tool keeps its pitch."""
+    q0 = np.asarray(arm_q0, dtype=float)
+    x0 = T_B_handle(q0)[0, 3]
+
+    def posture(d: np.ndarray) -> np.ndarray:
+        q = q0.copy()
+        q[1] += d[0]
+        q[2] += d[1]
+        q[3] -= d[0] + d[1]
+        return q
+
+    def residual(d: np.ndarray) -> np.ndarray:
+        p = T_B_handle(posture(d))[:3, 3]
+        return np.array([p[2] - z_B, p[0] - x0])
+
+    sol = least_squares(residual, np.zeros(2), bounds=([-1.5, -1.5], [1.5, 1.5]))
+    if np.max(np.abs(sol.fun)) > 1e-4:
+        raise ValueError(f"the arm cannot put the handle at {z_B:.3f} m")
+    return posture(sol.x)
+
+
+class _Mocap:
+    """MocapSource: samples taken at ``rate_hz`` (on the first physics step at or after each
+    period), delivered ``latency_s`` later; ``t`` = arrival time."""
+
+    def __init__(self, plant: Plant, rate_hz: float, latency_s: float):
+        self._plant, self._period, self._latency = plant, 1.0 / rate_hz, latency_s
+        self._queue: deque[HumanSample] = deque()
+        self._count = 0
+        self._feet = (plant.person.T_W_foot(+1), plant.person.T_W_foot(-1))
+
+    def capture(self, t: float) -> None:
+        """Take a sample if one is due at ``t`` [s]."""
+        if t + 1e-9 < self._count * self._period:
+            return
+        p = self._plant.person
+        x, z, vx, vz = p.com_xz()
+        self._queue.append(
+            HumanSample(
+                t=t + self._latency,
+                counter=self._count,
+                com_W=np.array((x, p.com_y_m, z)),
+                T_W_foot_left=self._feet[0].copy(),
+                T_W_foot_right=self._feet[1].copy(),
+                com_vel_W=np.array((vx, 0.0, vz)),
+                elbow_rad=p.elbow_rad,
+            )
+        )
+        self._count += 1
+
+    def latest(self) -> HumanSample | None:
+        now, newest = self._plant.t, None
+        while self._queue and self._queue[0].t <= now + 1e-9:
+            newest = self._queue.popleft()
+        return newest
+
+
+class _Wrench:
+    """WrenchSource: one reading per control tick."""
+
+    def __init__(self, plant: Plant):
+        self._plant = plant
+        self.reading: WrenchReading | None = None
+        self._delivered = False
+
+    def publish(self, reading: WrenchReading) -> None:
+        self.reading, self._delivered = reading, False
+
+    def latest(self) -> WrenchReading | None:
+        if self._delivered:
+            return None
+        self._delivered = True
+        return self.reading
+
+
+class _Robot:
+    """Robot: the 9 joints (base_x, base_y, base_yaw, 6 arm joints) of the URDF."""
+
+    def __init__(self, plant: Plant):
+        self._plant = plant
+
+    def read(self) -> RobotState:
+        p = self._plant
+        states = p.client.getJointStates(p.robot_id, p.robot_joints)
+        q = np.array([s[0] for s in states])
+        qd = np.array([s[1] for s in states])
+        return RobotState(t=p.t, q=q, qd=qd)
+
+    def command(self, qdot: np.ndarray) -> None:
+        rates = np.asarray(qdot, dtype=float).tolist()
+        if len(rates) != 9 or not all(math.isfinite(r) for r in rates):
+            raise ValueError(f"robot command must be 9 finite joint rates, got {qdot!r}")
+        self._plant.set_qdot_target(rates)
+
+    def stop(self) -> None:
+        self._plant.set_qdot_target([0.0] * 9)
+
+
+class _Clock:
+    def __init__(self, plant: Plant):
+        self._plant = plant
+
+    def now(self) -> float:
+        return self._plant.t
+
+    def wait(self) -> None:
+        self._plant.tick()
+
+
+class Plant:
+    """Robot + person in PyBullet DIRECT; deterministic for a given ``seed``.
+
+    ``ft_noise`` = (force SD [N], torque SD [N·m]) of white noise on the F/T reading;
+    ``mocap_latency_s`` from the sample instant to its arrival (our choice: no source for the
+    MVN network latency).
+    """
+
+    def __init__(
+        self,
+        robot_profile: RobotProfile,
+        subject: SubjectProfile,
+        person_params: PersonParams,
+        urdf_path: Path | str = URDF_PATH,
+        seed: int = 0,
+        mocap_rate_hz: float = 240.0,
+        mocap_latency_s: float = 0.02,
+        ft_noise: tuple[float, float] = (0.1, 0.005),
+    ):
+        self.profile = robot_profile
+        self.control_dt = robot_profile.control.dt
+        self.substeps = max(1, round(self.control_dt / PHYSICS_DT_S))
+        self.t = 0.0
+        self._tick = self._substep = 0
+        person_ss, ft_ss = np.random.SeedSequence(seed).spawn(2)
+        self._ft_rng = np.random.default_rng(ft_ss)
+        self._ft_sd = np.repeat(np.asarray(ft_noise, dtype=float), 3)  # white noise SD (6,)
+        self._ft_white = np.zeros((1024, 6))
+        self._ft_white_i = len(self._ft_white)
+
+        with _c_stdout_silenced():
+            self.client = c = BulletClient(connection_mode=pb.DIRECT)
+            c.setPhysicsEngineParameter(
+                fixedTimeStep=PHYSICS_DT_S,
+                deterministicOverlappingPairs=1,
+                constraintSolverType=pb.CONSTRAINT_SOLVER_LCP_DANTZIG,  # exact, and faster here
+            )
+        # Bound once: BulletClient builds a new partial on every attribute access.
+        self._step_simulation, self._apply_force = c.stepSimulation, c.applyExternalForce
+        self._get_link_state, self._quat_matrix = c.getLinkState, c.getMatrixFromQuaternion
+        c.setGravity(0.0, 0.0, -G)
+        self.person = Person(
+            c, subject, person_params, PHYSICS_DT_S, np.random.default_rng(person_ss)
+        )
+        self.behaviour = Behaviour(
+            self.person.limits,
+            self.person.weight_N,
+            self.person.com_y_m,
+            person_params.behaviour,
+            subject.dz.polygon_F if subject.dz is not None else None,
+        )
+        self.grip_stiffness = person_params.grip_stiffness_N_m
+        self.grip_damping = person_params.grip_damping_Ns_m
+        self.grip_held = True
+        self._load_robot(Path(urdf_path))
+
+        self.mocap = _Mocap(self, mocap_rate_hz, mocap_latency_s)
+        self.wrench_source = _Wrench(self)
+        self.robot = _Robot(self)
+        self.clock = _Clock(self)
+        self.events = self.behaviour.events
+        self.command = PersonCommand(self.behaviour.limits.quiet_x_m)
+        self.person.read()
+        self.hand_force_W = (0.0, 0.0, 0.0)
+        self.mocap.capture(self.t)
+        self._publish_wrench()
+
+    # -- setup -------------------------------------------------------------------------------
+
+    def _load_robot(self, urdf_path: Path) -> None:
+        c = self.client
+        self.robot_id = c.loadURDF(
+            str(urdf_path),
+            useFixedBase=True,
+            # No contacts in this world (no floor; the person has no collision shapes).
+            flags=pb.URDF_USE_INERTIA_FROM_FILE | pb.URDF_IGNORE_COLLISION_SHAPES,
+        )
+        joints, links = {}, {}
+        for j in range(c.getNumJoints(self.robot_id)):
+            info = c.getJointInfo(self.robot_id, j)
+            joints[info[1].decode()] = (j, info[10], info[11])
+            links[info[12].decode()] = j
+        missing = [n for n in JOINT_NAMES if n not in joints]
+        missing += [n for n in (SENSOR_LINK, HANDLE_LINK) if n not in links]
+        if missing:
+            raise ValueError(f"{urdf_path}: missing joints or links {missing}")
+        self.robot_joints = [joints[n][0] for n in JOINT_NAMES]
+        self._max_force = [joints[n][1] for n in JOINT_NAMES]
+        self._max_speed = np.array([joints[n][2] for n in JOINT_NAMES])
+        lim = self.profile.limits
+        self._max_acc = np.array(
+            [lim.base_acceleration, lim.base_acceleration, BASE_YAW_ACCELERATION_MAX]
+            + [lim.arm_acceleration] * 6
+        )
+        self.sensor_link, self.handle_link = links[SENSOR_LINK], links[HANDLE_LINK]
+        self.handle_mass = c.getDynamicsInfo(self.robot_id, self.handle_link)[0]
+        for j in [-1, *range(c.getNumJoints(self.robot_id))]:
+            c.changeDynamics(self.robot_id, j, linearDamping=0.0, angularDamping=0.0)
+
+        hand, _ = self.person.hand_W()
+        arm_q = arm_q_for_height(hand[2], np.array(self.profile.ik.preferred_arm_q))
+        base_q = base_q_for_handle(np.array(hand[:2]), arm_q, math.pi)
+        for j, q in zip(self.robot_joints, [*base_q, *arm_q], strict=True):
+            c.resetJointState(self.robot_id, j, float(q), 0.0)
+        self._sensor_in_handle()
+        self.qdot_target = np.zeros(9)
+        self._qdot_target_list = [0.0] * 9
+        self._qdot_applied = np.zeros(9)
+        self._ramping = False
+        c.setJointMotorControlArray(
+            self.robot_id,
+            self.robot_joints,
+            pb.VELOCITY_CONTROL,
+            targetVelocities=[0.0] * 9,
+            forces=self._max_force,
+        )
+
+    def _sensor_in_handle(self) -> None:
+        """The fixed transform between the sensor frame S and the handle (grip) frame H."""
+        c = self.client
+        sensor = c.getLinkState(self.robot_id, self.sensor_link, computeForwardKinematics=1)
+        self._handle_state()
+        handle = self._handle_link_state
+        R_WS = np.array(c.getMatrixFromQuaternion(sensor[5])).reshape(3, 3)
+        R_WH = np.array(c.getMatrixFromQuaternion(handle[5])).reshape(3, 3)
+        self._R_HS = R_WH.T @ R_WS
+        self._p_S_H = R_WS.T @ (np.array(handle[4]) - np.array(sensor[4]))
+
+    # -- stepping ----------------------------------------------------------------------------
+
+    def set_qdot_target(self, rates: list[float]) -> None:
+        """New joint-rate command (9) [m/s, rad/s]; applied ramped from the next step."""
+        if rates != self._qdot_target_list:
+            self._qdot_target_list = rates
+            self.qdot_target = np.array(rates)
+            self._ramping = True
+
+    def release_grip(self) -> None:
+        """The hand lets go of the handle: no coupling force from now on."""
+        self.grip_held = False
+
+    def _apply_robot_velocity(self) -> None:
+        """Ramp the applied rates toward the clipped command at the acceleration limits."""
+        if not self._ramping:
+            return
+        target = np.clip(self.qdot_target, -self._max_speed, self._max_speed)
+        step = self._max_acc * PHYSICS_DT_S
+        self._qdot_applied += np.clip(target - self._qdot_applied, -step, step)
+        self._ramping = not np.array_equal(target, self._qdot_applied)
+        self.client.setJointMotorControlArray(
+            self.robot_id,
+            self.robot_joints,
+            pb.VELOCITY_CONTROL,
+            targetVelocities=self._qdot_applied.tolist(),
+            forces=self._max_force,
+        )
+
+    def _handle_state(self) -> tuple[tuple[float, ...], tuple[float, ...]]:
+        """Grip point (handle link frame origin) position and velocity in W; keeps the link
+        state for the wrench."""
+        s = self._handle_link_state = self._get_link_state(
+            self.robot_id, self.handle_link, computeLinkVelocity=1, computeForwardKinematics=1
+        )
+        com, p, v, w = s[0], s[4], s[6], s[7]
+        r = (p[0] - com[0], p[1] - com[1], p[2] - com[2])
+        vel = (
+            v[0] + w[1] * r[2] - w[2] * r[1],
+            v[1] + w[2] * r[0] - w[0] * r[2],
+            v[2] + w[0] * r[1] - w[1] * r[0],
+        )
+        return p, vel
+
+    def _physics_step(self) -> None:
+        """One physics step; the person's joint state is current on entry and on exit."""
+        person = self.person
+        force = (0.0, 0.0, 0.0)
+        if self.grip_held:
+            (hp, hv), (rp, rv) = person.hand_W(), self._handle_state()
+            k, d = self.grip_stiffness, self.grip_damping
+            force = (
+                k * (rp[0] - hp[0]) + d * (rv[0] - hv[0]),
+                k * (rp[1] - hp[1]) + d * (rv[1] - hv[1]),
+                k * (rp[2] - hp[2]) + d * (rv[2] - hv[2]),
+            )
+            self._apply_force(person.id, 2, force, hp, pb.WORLD_FRAME)
+            self._apply_force(
+                self.robot_id, self.handle_link, [-f for f in force], rp, pb.WORLD_FRAME
+            )
+        self.hand_force_W = force
+        person.control(self.command, force)
+        self._apply_robot_velocity()
+        self._step_simulation()
+        self._substep += 1
+        self.t = (self._tick * self.substeps + self._substep) * PHYSICS_DT_S
+        person.read()
+        self.mocap.capture(self.t)
+
+    def tick(self) -> None:
+        """One control period: the person decides, then physics runs ``substeps`` steps."""
+        self.command = self.behaviour.update(self.person.view(self.t))
+        self._substep = 0
+        for _ in range(self.substeps):
+            self._physics_step()
+        self._tick += 1
+        self.t = self._tick * self.substeps * PHYSICS_DT_S
+        self._publish_wrench()
+
+    # -- sensing -----------------------------------------------------------------------------
+
+    def sensor_wrench_S(self) -> np.ndarray:
+        """Wrench of the handle on the sensor in S, noiseless ``[f (N); τ (N·m)]``, moments
+        about the sensor origin: the hand's force on the handle (−F at the grip) plus the
+        handle's weight at its CoM (quasi-static)."""
+        handle = self._handle_link_state
+        R_WS = np.array(self._quat_matrix(handle[5])).reshape(3, 3) @ self._R_HS
+        grip, com = handle[4], handle[0]
+        o = R_WS @ self._p_S_H  # grip − sensor origin, in W
+        fx, fy, fz = (-f for f in self.hand_force_W)
+        w = -self.handle_mass * G
+        cx, cy = com[0] - grip[0] + o[0], com[1] - grip[1] + o[1]  # handle CoM − sensor origin
+        wrench_W = np.array(
+            (
+                (fx, fy, fz + w),
+                (
+                    o[1] * fz - o[2] * fy + cy * w,
+                    o[2] * fx - o[0] * fz - cx * w,
+                    o[0] * fy - o[1] * fx,
+                ),
+            )
+        )
+        return (wrench_W @ R_WS).reshape(6)
+
+    def _publish_wrench(self) -> None:
+        if not self.grip_held:  # the handle pose is otherwise refreshed every physics step
+            self._handle_state()
+        if self._ft_white_i == len(self._ft_white):
+            self._ft_white = self._ft_rng.standard_normal(self._ft_white.shape) * self._ft_sd
+            self._ft_white_i = 0
+        wrench = self.sensor_wrench_S() + self._ft_white[self._ft_white_i]
+        self._ft_white_i += 1
+        self.wrench_source.publish(WrenchReading(t=self.t, counter=self._tick, wrench_S=wrench))
+
+    def truth(self) -> Truth:
+        p = self.person
+        return Truth(
+            t=self.t,
+            cop_F=np.array([p.cop_x_m, p.com_y_m]),
+            com_W=p.com_W(),
+            lean_rad=p.lean_rad,
+            elbow_rad=p.elbow_rad,
+            state=self.behaviour.state,
+            hand_force_W=np.array(self.hand_force_W),
+        )
+
+    def close(self) -> None:
+        self.client.disconnect()

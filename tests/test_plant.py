@@ -1,0 +1,247 @@
+"""The PyBullet plant: robot + person, the four loop roles, the grip, the F/T reading."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import replace
+
+import numpy as np
+import pybullet as pb
+import pytest
+
+from balancebot.profiles import DzSection, RobotProfile, SubjectProfile
+from balancebot.robot_model import JOINT_NAMES
+from balancebot.sim.plant import PHYSICS_DT_S, Plant
+from balancebot.sim.population import VirtualSubject, draw_population
+
+SUBJECT: VirtualSubject = draw_population(0)[2]
+ROBOT = RobotProfile()
+
+
+def _with_dz(vs: VirtualSubject) -> SubjectProfile:
+    """The subject with its voluntary zone as DZ (what calibration would find, roughly)."""
+    lim = vs.person.limits(vs.profile)
+    lo, hi = lim.voluntary_bwd_x_m, lim.voluntary_fwd_x_m
+    dz = [(lo, -0.3), (hi, -0.3), (hi, 0.3), (lo, 0.3)]
+    return vs.profile.model_copy(update={"dz": DzSection(polygon=dz)})
+
+
+def _plant(seed: int = 1, quiet: bool = False, **kw) -> Plant:
+    person = replace(SUBJECT.person, sway_torque_frac_mgh=0.0) if quiet else SUBJECT.person
+    return Plant(ROBOT, _with_dz(SUBJECT), person, seed=seed, **kw)
+
+
+def _follow(pl: Plant) -> np.ndarray:
+    """Joint rates that move the handle with the hand (a stand-in for a transparent robot)."""
+    c = pl.client
+    q = pl.robot.read().q
+    s = c.getLinkState(pl.robot_id, pl.handle_link, computeForwardKinematics=1)
+    R = np.array(c.getMatrixFromQuaternion(s[1])).reshape(3, 3)
+    local = R.T @ (np.array(s[4]) - np.array(s[0]))
+    zeros = [0.0] * 9
+    lin, ang = c.calculateJacobian(
+        pl.robot_id, pl.handle_link, local.tolist(), q.tolist(), zeros, zeros
+    )
+    hand, hand_vel = pl.person.hand_W()
+    twist = np.concatenate(
+        (np.array(hand_vel) + 20.0 * (np.array(hand) - np.array(s[4])), np.zeros(3))
+    )
+    return np.linalg.lstsq(np.vstack((lin, ang)), twist, rcond=None)[0]
+
+
+def _run(pl: Plant, seconds: float, policy) -> None:
+    for _ in range(round(seconds / pl.control_dt)):
+        pl.robot.command(policy(pl))
+        pl.clock.wait()
+
+
+def _names(pl: Plant) -> list[str]:
+    return [e.name for e in pl.events]
+
+
+def test_the_handle_starts_in_the_hand_in_front_of_the_person() -> None:
+    pl = _plant()
+    hand, _ = pl.person.hand_W()
+    handle, _ = pl._handle_state()
+    np.testing.assert_allclose(handle, hand, atol=1e-4)
+    state = pl.robot.read()
+    assert state.q.shape == (9,) and state.q[2] == pytest.approx(np.pi)
+    assert state.q[0] > 0.3  # the base stands in front of the person
+    assert 0.5 * SUBJECT.profile.height < hand[2] < 0.7 * SUBJECT.profile.height
+    assert 1.3 < pl.person.elbow_rad < 1.9  # elbow bent ~90°
+    assert pl.substeps * PHYSICS_DT_S == pytest.approx(ROBOT.control.dt)
+
+
+def test_relaxed_hand_reads_the_handle_weight() -> None:
+    pl = _plant(quiet=True, ft_noise=(0.0, 0.0))
+    _run(pl, 0.5, lambda p: np.zeros(9))
+    c = pl.client
+    s = c.getLinkState(pl.robot_id, pl.sensor_link, computeForwardKinematics=1)
+    R_WS = np.array(c.getMatrixFromQuaternion(s[5])).reshape(3, 3)
+    weight_W = np.array([0.0, 0.0, -pl.handle_mass * 9.81])
+    reading = pl.wrench_source.latest()
+    np.testing.assert_allclose(R_WS @ reading.wrench_S[:3], weight_W, atol=0.05)
+    pl.release_grip()
+    pl.clock.wait()
+    np.testing.assert_allclose(R_WS @ pl.wrench_source.latest().wrench_S[:3], weight_W, atol=1e-9)
+    assert pl.wrench_source.latest() is None  # one reading per tick
+
+
+def test_a_hand_pull_shows_in_the_reading_with_the_right_sign() -> None:
+    """The robot draws the handle 1 cm away: the hand pulls it back toward the person (−x).
+    The reading agrees with PyBullet's own force sensor on the sensor–handle joint."""
+    pl = _plant(quiet=True, ft_noise=(0.0, 0.0))
+    c = pl.client
+    joint = next(
+        j
+        for j in range(c.getNumJoints(pl.robot_id))
+        if c.getJointInfo(pl.robot_id, j)[16] == pl.sensor_link
+        and c.getJointInfo(pl.robot_id, j)[12].decode() == "handle"
+    )
+    c.enableJointForceTorqueSensor(pl.robot_id, joint, True)
+    away = np.zeros(9)
+    away[0] = 0.05  # base forward, away from the person
+    _run(pl, 0.2, lambda p: away)
+    _run(pl, 0.6, lambda p: np.zeros(9))
+    s = c.getLinkState(pl.robot_id, pl.sensor_link, computeForwardKinematics=1)
+    R_WS = np.array(c.getMatrixFromQuaternion(s[5])).reshape(3, 3)
+    f_W = R_WS @ pl.wrench_source.latest().wrench_S[:3]
+    assert f_W[0] < -2.0  # the hand pulls the handle toward the person
+    assert pl.hand_force_W[0] > 2.0  # and the handle pulls the hand forward
+    h = c.getLinkState(pl.robot_id, pl.handle_link, computeForwardKinematics=1)
+    R_W_hcom = np.array(c.getMatrixFromQuaternion(h[1])).reshape(3, 3)
+    sensor_on_handle_W = R_W_hcom @ np.array(c.getJointState(pl.robot_id, joint)[2][:3])
+    np.testing.assert_allclose(f_W, -sensor_on_handle_W, atol=0.3)
+
+
+@pytest.mark.parametrize("direction", [1, -1])
+def test_a_handle_held_still_keeps_the_person_near_the_border(direction: int) -> None:
+    """Follow the hand until the exit, then hold the handle still (zero joint rates)."""
+    pl = _plant()
+    pl.behaviour.start_trial(direction, 0.0)
+    border = pl.behaviour._trial.border_x_m
+    worst = 0.0
+
+    def policy(p: Plant) -> np.ndarray:
+        nonlocal worst
+        worst = max(worst, direction * (p.person.com_xz()[0] - border))
+        exited, back = "exit" in _names(p), "reentry" in _names(p)
+        return _follow(p) if not exited or back else np.zeros(9)
+
+    _run(pl, 7.0, policy)
+    assert "exit" in _names(pl) and "reentry" in _names(pl)
+    assert "step" not in _names(pl) and pl.behaviour.outcome == "recovered"
+    assert 0.0 < worst < 0.02  # held within 2 cm of the border
+
+
+def test_without_help_the_person_steps() -> None:
+    pl = _plant()
+    pl.behaviour.start_trial(1, 0.0)
+
+    def policy(p: Plant) -> np.ndarray:
+        if "exit" in _names(p) and p.grip_held:
+            p.release_grip()
+        return np.zeros(9) if not p.grip_held else _follow(p)
+
+    _run(pl, 6.0, policy)
+    t = {e.name: e.t for e in pl.events}
+    assert "step" in t and 0.0 < t["step"] - t["exit"] < 1.5
+    assert pl.behaviour.outcome == "stepped"
+    assert pl.wrench_source.latest() is not None
+
+
+def _trace(seed: int) -> tuple[np.ndarray, np.ndarray]:
+    pl = _plant(seed=seed)
+    pl.behaviour.start_trial(-1, 0.0)
+    coms, wrenches = [], []
+    cmd = np.zeros(9)
+    cmd[4] = 0.05
+    for _ in range(400):
+        pl.robot.command(cmd)
+        pl.clock.wait()
+        coms.append(pl.truth().com_W)
+        wrenches.append(pl.wrench_source.latest().wrench_S)
+    return np.array(coms), np.array(wrenches)
+
+
+def test_same_seed_same_traces() -> None:
+    a, b, c = _trace(5), _trace(5), _trace(6)
+    np.testing.assert_array_equal(a[0], b[0])
+    np.testing.assert_array_equal(a[1], b[1])
+    assert not np.array_equal(a[0], c[0])
+
+
+def test_mocap_rate_and_latency() -> None:
+    latency = 0.03
+    pl = _plant(mocap_rate_hz=240.0, mocap_latency_s=latency)
+    pl.behaviour.start_trial(1, 0.0)
+    truth: dict[int, np.ndarray] = {0: pl.truth().com_W}
+    samples = []
+    for _ in range(1500):  # 3 s
+        pl.robot.command(_follow(pl))
+        pl.clock.wait()
+        truth[round(pl.t / PHYSICS_DT_S)] = pl.truth().com_W
+        s = pl.mocap.latest()
+        if s is not None:
+            now = pl.clock.now()
+            assert s.t - 1e-9 <= now < s.t + pl.control_dt - 1e-9  # delivered on arrival
+            samples.append(s)
+    counters = [s.counter for s in samples]
+    assert counters == sorted(counters)
+    span = samples[-1].t - samples[0].t
+    assert (counters[-1] - counters[0]) / span == pytest.approx(240.0, rel=0.01)
+    assert len(samples) >= 0.9 * 240 * 3  # nearly every sample reaches the loop
+    matched = 0
+    for s in samples:
+        k = round((s.t - latency) / PHYSICS_DT_S)
+        if k in truth:  # state on the tick grid: the sample shows it `latency` late
+            np.testing.assert_allclose(s.com_W, truth[k], atol=1e-12)
+            matched += 1
+    assert matched > 100
+    assert s.T_W_foot_left[1, 3] > 0 > s.T_W_foot_right[1, 3]
+    assert s.elbow_rad == pytest.approx(pl.person.elbow_rad, abs=0.05)
+
+
+def test_robot_rates_are_limited_and_stop_decelerates() -> None:
+    pl = _plant()
+    fast = np.zeros(9)
+    fast[0], fast[5] = 5.0, 9.0  # beyond the base and elbow speed limits
+    pl.release_grip()
+    speeds = []
+    for _ in range(500):
+        pl.robot.command(fast)
+        pl.clock.wait()
+        speeds.append(pl.robot.read().qd.copy())
+    speeds = np.array(speeds)
+    info = {
+        pl.client.getJointInfo(pl.robot_id, j)[1].decode(): pl.client.getJointInfo(pl.robot_id, j)
+        for j in pl.robot_joints
+    }
+    assert np.max(speeds[:, 0]) == pytest.approx(info[JOINT_NAMES[0]][11], rel=1e-3)
+    assert np.max(speeds[:, 5]) == pytest.approx(info[JOINT_NAMES[5]][11], rel=1e-3)
+    ramp = np.diff(speeds[:, 0]) / pl.control_dt
+    assert np.max(ramp) <= ROBOT.limits.base_acceleration * 1.01
+    pl.robot.stop()
+    for _ in range(600):
+        pl.clock.wait()
+    assert np.max(np.abs(pl.robot.read().qd)) < 1e-6
+    with pytest.raises(ValueError):
+        pl.robot.command(np.full(9, np.nan))
+
+
+def test_plant_step_timing() -> None:
+    """Plant stepping alone (robot commanded still): µs per control tick, real-time factor."""
+    pl = _plant()
+    pl.behaviour.start_trial(1, 0.0)
+    zero = np.zeros(9)
+    best = np.inf
+    for _ in range(3):
+        t0 = time.process_time()
+        for _ in range(500):
+            pl.robot.command(zero)
+            pl.clock.wait()
+        best = min(best, (time.process_time() - t0) / 500)
+    rtf = pl.control_dt / best
+    print(f"\nplant tick: {best * 1e6:.0f} µs CPU per {pl.control_dt * 1e3:.0f} ms, RTF {rtf:.1f}")
+    assert rtf > 3.0  # the machine may be shared; the report gives the measured number
+    assert pb.isConnected(physicsClientId=pl.client._client)
