@@ -11,6 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from balancebot.control.wholebody import WholeBody
 from balancebot.interfaces import HumanSample, WrenchReading
 from balancebot.kinematic_robot import KinematicRobot
 from balancebot.loop import GRAVITY, ControlTick
@@ -61,7 +62,7 @@ def bench_tick(
     """Time ``ControlTick.step`` on a synthetic human stream with a kinematic robot."""
     dt = robot.control.dt
     tick = ControlTick(robot, subject, strategy, URDF_PATH)
-    wb = tick.wholebody
+    wb = WholeBody(URDF_PATH, robot)  # the sensor's own kinematics: the tick's are not pre-warmed
     arm_q = np.array(robot.ik.preferred_arm_q)
     q0 = np.r_[base_q_for_handle(np.array([0.3, -0.18]), arm_q), arm_q]
     sim_robot = KinematicRobot(q0, dt, wb.q_min, wb.q_max)

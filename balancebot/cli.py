@@ -13,6 +13,9 @@ from pathlib import Path
 import click
 
 from balancebot import __version__
+from balancebot.calibrate import calibrate
+from balancebot.drivers.netft_emulator import emulate_netft
+from balancebot.drivers.xsens_emulator import emulate_xsens
 from balancebot.errors import BalancebotError
 from balancebot.profiles import DEFAULT_ROBOT, DEFAULT_SUBJECT, load_robot, load_subject
 
@@ -78,10 +81,164 @@ def bench(
         )
 
 
+def _timestamp() -> str:
+    from datetime import datetime
+
+    return datetime.now().strftime("%Y%m%d-%H%M%S")
+
+
+@cli.command()
+@ROBOT_OPTION
+@click.option("--subjects", default=12, show_default=True, help="Virtual subjects.")
+@click.option("--trials", default=6, show_default=True, help="Trials per strategy session.")
+@click.option("--strategies", default="hwa,fsa,mba", show_default=True, help="Comma-separated.")
+@click.option("--seed", default=0, show_default=True, help="Seed of the whole campaign.")
+@click.option("--workers", default=2, show_default=True, help="Parallel processes.")
+@click.option(
+    "--out",
+    "out_dir",
+    type=click.Path(path_type=Path, file_okay=False),
+    default=None,
+    help="Output directory [default: runs/sim-<timestamp>].",
+)
+def sim(
+    robot_path: Path,
+    subjects: int,
+    trials: int,
+    strategies: str,
+    seed: int,
+    workers: int,
+    out_dir: Path | None,
+) -> None:
+    """Run the simulated experiment: calibrate virtual subjects, run every strategy's trials."""
+    from rich.console import Console
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeElapsedColumn
+
+    from balancebot.analysis.report import render_table, results_from_logs, write_report
+    from balancebot.sim.campaign import (
+        CampaignConfig,
+        campaign_config_dict,
+        example_logs,
+        run_campaign,
+    )
+
+    robot = load_robot(robot_path)
+    names = tuple(s.strip().lower() for s in strategies.split(",") if s.strip())
+    config = CampaignConfig(subjects, trials, names, seed, workers)
+    out_dir = out_dir or Path("runs") / f"sim-{_timestamp()}"
+    console = Console()
+    console.print(
+        f"balancebot sim: {subjects} subjects × {len(names)} strategies × {trials} trials "
+        f"({workers} workers) → {out_dir}"
+    )
+    columns = ("{task.description}", BarColumn(), MofNCompleteColumn(), TimeElapsedColumn())
+    with Progress(*columns, console=console) as progress:
+        bars: dict[str, int] = {}
+
+        def on_progress(stage: str, done: int, total: int) -> None:
+            if stage not in bars:
+                bars[stage] = progress.add_task(stage, total=total)
+            progress.update(bars[stage], completed=done)
+
+        output = run_campaign(config, robot, out_dir, on_progress)
+    results = results_from_logs(output.logs)
+    summary = write_report(
+        out_dir,
+        results,
+        {**campaign_config_dict(config, robot), "wall_s": output.wall_s},
+        example_logs(output.logs, names),
+    )
+    console.print(render_table(summary))
+    console.print(f"{len(output.logs)} trials in {output.wall_s:.0f} s; results in {out_dir}")
+
+
+@cli.command()
+@ROBOT_OPTION
+@click.option(
+    "--strategy",
+    type=click.Choice(["transparent", "fsa", "mba", "hwa"]),
+    required=True,
+    help="Assistance strategy.",
+)
+@click.option(
+    "--subject",
+    "subject_path",
+    type=click.Path(path_type=Path, dir_okay=False),
+    default=DEFAULT_SUBJECT,
+    show_default=True,
+    help="Subject profile with a calibrated [dz].",
+)
+@click.option("--duration", "duration_s", default=60.0, show_default=True, help="Seconds.")
+@click.option(
+    "--out",
+    "out_dir",
+    type=click.Path(path_type=Path, file_okay=False),
+    default=None,
+    help="Run directory [default: runs/run-<timestamp>].",
+)
+@click.option("--sim", "use_sim", is_flag=True, help="The simulated person and robot (PyBullet).")
+@click.option("--dry-run", is_flag=True, help="Emulated sensors and a kinematic robot.")
+@click.option("--seed", default=0, show_default=True, help="Seed of the simulation (--sim).")
+def run(
+    robot_path: Path,
+    strategy: str,
+    subject_path: Path,
+    duration_s: float,
+    out_dir: Path | None,
+    use_sim: bool,
+    dry_run: bool,
+    seed: int,
+) -> None:
+    """Assist a person: the control loop on the robot, or with --sim on the simulated person."""
+    if use_sim and dry_run:
+        raise click.UsageError("choose one of --sim and --dry-run")
+    out_dir = out_dir or Path("runs") / f"run-{_timestamp()}"
+    robot, subject = load_robot(robot_path), load_subject(subject_path)
+    if use_sim:
+        from balancebot.sim.campaign import RepeatingTrials, run_trials, subject_meta
+        from balancebot.sim.population import body_gains_person
+
+        person = body_gains_person(subject)
+        meta = subject_meta(
+            subject, strategy, seed, mode="sim", robot_profile=robot.model_dump(),
+            robot_path=str(robot_path), subject_path=str(subject_path),
+        )  # fmt: skip
+        summary = run_trials(
+            robot, person, subject, strategy,
+            lambda plant: RepeatingTrials(plant, _alternating()),
+            out_dir / "log.csv", meta, seed, duration_s,
+        )  # fmt: skip
+    else:
+        from balancebot.run_hardware import run_hardware
+
+        summary = run_hardware(robot_path, subject_path, strategy, duration_s, out_dir, dry_run)
+        return
+    click.echo(
+        f"{summary.ticks} ticks ({summary.duration_s:.1f} s), ended: {summary.reason}; "
+        f"faults: {summary.faults or 'none'}; log in {out_dir / 'log.csv'}"
+    )
+
+
+def _alternating():
+    while True:
+        yield +1
+        yield -1
+
+
+@cli.group()
+def emulate() -> None:
+    """Loopback emulators that speak the real wire protocols (rehearse without hardware)."""
+
+
+emulate.add_command(emulate_xsens)
+emulate.add_command(emulate_netft)
+cli.add_command(calibrate)
+
+
 def main() -> None:
     """Console entry point: map expected errors to one line and exit status 2."""
     try:
-        cli.main(standalone_mode=False)
+        status = cli.main(standalone_mode=False)
     except click.exceptions.Abort:
         click.echo("aborted", err=True)
         sys.exit(130)
@@ -94,3 +251,4 @@ def main() -> None:
     except KeyboardInterrupt:
         click.echo("interrupted", err=True)
         sys.exit(130)
+    sys.exit(status if isinstance(status, int) else 0)

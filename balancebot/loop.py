@@ -115,7 +115,7 @@ class ControlTick:
         T_W_handle, T_W_S = self.wholebody.fk(state.q)
         p_W_handle = T_W_handle[:3, 3]
         v_W_handle = (p_W_handle - self._p_W_handle_prev) / self.dt
-        self._p_W_handle_prev = p_W_handle.copy()
+        self._p_W_handle_prev = p_W_handle  # fk's poses are read-only
 
         if reading is not None:
             try:
@@ -131,7 +131,7 @@ class ControlTick:
 
         balance = self.estimator.update(sample, t)
         setpoint = self.strategy.update(balance, T_W_handle, v_W_handle, t)
-        over_cap = float(np.linalg.norm(self._wrench_W[:3])) > self.force_cap_N
+        over_cap = math.hypot(*self._wrench_W[:3].tolist()) > self.force_cap_N
         if not balance.fresh or over_cap:
             if self._hold is None:
                 self._hold = hold_setpoint(T_W_handle, self.robot)
@@ -228,13 +228,14 @@ def run_loop(
     t_start = clock.now()
     try:
         while True:
-            t = clock.now() - t_start
+            t_clock = clock.now()  # the time base of the streams' arrival stamps
+            t = t_clock - t_start  # the log's time, from the loop's start
             try:
                 t0 = time.perf_counter()
                 sample = mocap.latest()
                 reading = wrench_source.latest()
                 state = robot.read()
-                result = tick.step(sample, reading, state, t)
+                result = tick.step(sample, reading, state, t_clock)
                 robot.command(result.qdot)
                 tick_us.append((time.perf_counter() - t0) * 1e6)
             except KeyboardInterrupt:
@@ -249,7 +250,11 @@ def run_loop(
             row = log_row(t, result, state, elbow_rad)
             row["tick_us"] = tick_us[-1]
             if extra is not None:
-                row.update(extra())
+                more = dict(extra())
+                event = more.pop("event", "")
+                row.update(more)
+                if event:  # events of the plant or a driver share the fault column
+                    row["fault"] = ";".join(filter(None, (row["fault"], event)))
             log.write(row)
             summary.ticks += 1
             if result.fault:

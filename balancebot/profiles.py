@@ -93,6 +93,7 @@ class IkSection(_Section):
     posture_weight: Positive = 1.0
     regularization: NonNegative = 1.0e-6
     clik_gain: Annotated[float, Field(gt=0, le=1000)] = 50.0  # 1/s, pose error feedback
+    posture_gain: Annotated[float, Field(gt=0, le=100)] = 2.0  # 1/s, arm drift to preferred_arm_q
     preferred_arm_q: tuple[float, float, float, float, float, float] = (
         -0.50,
         -1.65,

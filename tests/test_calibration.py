@@ -119,3 +119,15 @@ def test_recorder_converts_into_the_feet_frame_of_each_sample() -> None:
     assert excursions.left_cm == pytest.approx(100 * cop_F[:, 1].max())
     assert excursions.right_cm == pytest.approx(-100 * cop_F[:, 1].min())
     assert result.excursions == excursions
+
+
+def test_sagittal_calibration_takes_the_lateral_extent_given() -> None:
+    """A forward/backward-only sway (+8 cm, −4 cm) with a 5 cm lateral half-width."""
+    t = np.linspace(0.0, 30.0, 3000)
+    cop_F = np.column_stack((0.02 + 0.06 * np.sin(t), np.full_like(t, 0.01)))
+    support_F = np.array([[-0.06, -0.15], [0.2, -0.15], [0.2, 0.15], [-0.06, 0.15]])
+    dz_F = deadband_zone(cop_F, support_F, quantile=1.0, lateral_half_width=0.05)
+    assert dz_F[:, 0].max() == pytest.approx(0.08, abs=1e-4)
+    assert dz_F[:, 0].min() == pytest.approx(-0.04, abs=1e-4)
+    assert dz_F[:, 1].max() == pytest.approx(0.06, abs=1e-9)
+    assert dz_F[:, 1].min() == pytest.approx(-0.04, abs=1e-9)

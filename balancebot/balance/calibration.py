@@ -40,10 +40,15 @@ def deadband_zone(
     quantile: float = 0.98,
     n_directions: int = 16,
     margin: float = 0.0,
+    lateral_half_width: float | None = None,
 ) -> np.ndarray:
     """DZ (K, 2), convex ccw, in F [m] from calibration CoP samples ``cop_F`` (N, 2), clipped
     to ``support_F`` (M, 2, ccw) shrunk by ``margin`` [m]. ``n_directions`` ≥ 3 evenly spaced
-    directions starting at +x; ``quantile`` in (0.5, 1]."""
+    directions starting at +x; ``quantile`` in (0.5, 1].
+
+    ``lateral_half_width`` [m], for a sagittal-only calibration (the person sways only forward
+    and backward): the DZ spans the robust x extremes and ``±lateral_half_width`` about the
+    mean lateral CoP instead of the trace's lateral extremes."""
     cop_F = np.asarray(cop_F, dtype=float).reshape(-1, 2)
     if not 0.5 < quantile <= 1.0:
         raise ValueError(f"quantile must be in (0.5, 1], got {quantile}")
@@ -55,9 +60,15 @@ def deadband_zone(
             f"calibration needs at least {MIN_SAMPLES} CoP samples, got {len(cop_F)}: "
             "record a longer calibration"
         )
-    theta = 2.0 * math.pi * np.arange(n_directions) / n_directions
-    u = np.column_stack((np.cos(theta), np.sin(theta)))
-    h = np.quantile(cop_F @ u.T, quantile, axis=0)
+    if lateral_half_width is None:
+        theta = 2.0 * math.pi * np.arange(n_directions) / n_directions
+        u = np.column_stack((np.cos(theta), np.sin(theta)))
+        h = np.quantile(cop_F @ u.T, quantile, axis=0)
+    else:
+        u = np.array([[1.0, 0.0], [-1.0, 0.0], [0.0, 1.0], [0.0, -1.0]])
+        h = np.quantile(cop_F @ u.T, quantile, axis=0)
+        y_mean = float(np.mean(cop_F[:, 1]))
+        h[2:] = (y_mean + lateral_half_width, lateral_half_width - y_mean)
     region = shrink(support_F, margin) if margin > 0.0 else np.asarray(support_F, dtype=float)
     dz_F = simplify(clip_halfplanes(region, u, h.tolist()), SIMPLIFY_M)
     if len(dz_F) < 3:
@@ -128,13 +139,19 @@ class CalibrationRecorder:
         return Excursions(*(100.0 * v for v in self._max or (0.0, 0.0, 0.0, 0.0)))
 
     def finish(
-        self, quantile: float = 0.98, n_directions: int = 16, margin: float = 0.0
+        self,
+        quantile: float = 0.98,
+        n_directions: int = 16,
+        margin: float = 0.0,
+        lateral_half_width: float | None = None,
     ) -> CalibrationResult:
         """The DZ from all samples so far (see :func:`deadband_zone`) and the trace."""
         if self._support_F is None:
             raise UsageError("calibration recorded no samples: is the mocap streaming?")
         cop_F = np.array(self._cop_F, dtype=float)
-        dz_F = deadband_zone(cop_F, self._support_F, quantile, n_directions, margin)
+        dz_F = deadband_zone(
+            cop_F, self._support_F, quantile, n_directions, margin, lateral_half_width
+        )
         return CalibrationResult(
             dz_F=dz_F,
             support_F=self._support_F,

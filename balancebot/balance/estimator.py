@@ -39,7 +39,7 @@ FEET_MOVE_TOL = 2e-4  # m (ankle x, y) and unitless (foot x axis x, y): below it
 
 
 def _frozen(arr: np.ndarray) -> np.ndarray:
-    """The array made read-only: states share it until the feet move."""
+    """The array made read-only: states share it until it changes."""
     arr.flags.writeable = False
     return arr
 
@@ -64,6 +64,7 @@ class BalanceEstimator:
         self._com_prev: tuple[float, float, float] | None = None  # t [s], x, y [m]
         self._vel = (0.0, 0.0)
         self._cop = (0.0, 0.0)
+        self._cop_W_arr = _frozen(np.zeros(2))  # the CoP as states share it until it changes
         self._last_inside: tuple[float, float] | None = None
         self._condition = DzState.STABLE
         self._edge: int | None = None
@@ -153,7 +154,7 @@ class BalanceEstimator:
     def _state(self, t: float, fresh: bool) -> BalanceState:
         return BalanceState(
             t=t,
-            cop_W=np.array(self._cop),
+            cop_W=self._cop_W_arr,
             support_W=self._support_W_arr,
             dz_W=self._dz_W_arr,
             state=self._condition,
@@ -174,6 +175,7 @@ class BalanceEstimator:
         if sample is not None:
             self._update_feet(sample.T_W_foot_left, sample.T_W_foot_right)
             self._cop = self._estimate_cop(sample)
+            self._cop_W_arr = _frozen(np.array(self._cop))
             self._d = self._dz.signed_distance(self._cop)
         self._step()
         return self._state(t, fresh=True)

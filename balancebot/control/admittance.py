@@ -19,6 +19,9 @@ so a stiff floor is stable at any dt.
 
 from __future__ import annotations
 
+import functools
+import math
+
 import numpy as np
 import pinocchio
 
@@ -27,40 +30,58 @@ from balancebot.interfaces import Setpoint, Target
 _SMALL_PHASE = 1e-6  # |r| below which sinh(r)/r, sin(r)/r use their series
 _SMALL_DAMPING = 1e-4  # d·dt/m below which the k = 0 gain uses its series
 _SMALL_STIFFNESS = 1e-9  # k·dt²/m below which the k = 0 gain is exact to that order
+_AXES = np.arange(6)
 
 
-def zoh_gains(
-    m: np.ndarray, d: np.ndarray, k: np.ndarray, dt: float
-) -> tuple[np.ndarray, np.ndarray]:
-    """Per-axis gains ``(α1, γ1)`` of the exact one-tick step of ``m ÿ + d ẏ + k y = f``.
+def axis_zoh_gains(m: float, d: float, k: float, dt: float) -> tuple[float, float]:
+    """Gains ``(α1, γ1)`` of the exact one-tick step of one axis ``m ÿ + d ẏ + k y = f``.
 
     With ``a = k/m``, ``b = d/m``, ``g = (f − k y)/m`` and f constant over the tick:
     ``Δy = α1 ẏ + γ1 g`` and ``Δẏ = α1 (g − b ẏ) − a γ1 ẏ``. ``α1`` is the velocity impulse
     response at dt, ``γ1`` its integral; both stay exact through k = 0 and critical damping.
     """
-    if np.any(m <= 0) or np.any(d < 0) or np.any(k < 0):
+    if m <= 0.0 or d < 0.0 or k < 0.0:
         raise ValueError(f"admittance needs m > 0, d ≥ 0, k ≥ 0; got m={m}, d={d}, k={k}")
     a = k / m
     beta = 0.5 * d / m
     q = (beta**2 - a) * dt**2  # > 0 over-damped, 0 critical, < 0 under-damped
-    r = np.sqrt(np.abs(q))
-    r_safe = np.where(r > 0.0, r, 1.0)
+    r = math.sqrt(abs(q))
     over = q >= 0.0
-    cos_like = np.where(over, np.cosh(r), np.cos(r))
-    sinc_like = np.where(
-        r > _SMALL_PHASE, np.where(over, np.sinh(r_safe), np.sin(r_safe)) / r_safe, 1.0 + q / 6.0
-    )
-    decay = np.exp(-beta * dt)
-    alpha0 = decay * (cos_like + beta * dt * sinc_like)
+    cos_like = math.cosh(r) if over else math.cos(r)
+    if r <= _SMALL_PHASE:
+        sinc_like = 1.0 + q / 6.0
+    else:
+        sinc_like = (math.sinh(r) if over else math.sin(r)) / r
+    decay = math.exp(-beta * dt)
     alpha1 = decay * dt * sinc_like
+    if a * dt**2 > _SMALL_STIFFNESS:
+        alpha0 = decay * (cos_like + beta * dt * sinc_like)
+        return alpha1, (1.0 - alpha0) / a
     x = 2.0 * beta * dt
-    x_safe = np.where(x > _SMALL_DAMPING, x, 1.0)
-    gamma1_free = dt**2 * np.where(
-        x > _SMALL_DAMPING, (x + np.expm1(-x)) / x_safe**2, 0.5 - x / 6.0 + x**2 / 24.0
-    )
-    stiff = a * dt**2 > _SMALL_STIFFNESS
-    gamma1 = np.where(stiff, (1.0 - alpha0) / np.where(stiff, a, 1.0), gamma1_free)
+    if x > _SMALL_DAMPING:
+        return alpha1, dt**2 * (x + math.expm1(-x)) / x**2
+    return alpha1, dt**2 * (0.5 - x / 6.0 + x**2 / 24.0)
+
+
+def zoh_gains(
+    m: np.ndarray, d: np.ndarray, k: np.ndarray, dt: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`axis_zoh_gains` of every axis: arrays ``(α1, γ1)`` for arrays m, d, k."""
+    gains = [axis_zoh_gains(*axis, dt) for axis in zip(m.tolist(), d.tolist(), k.tolist())]
+    alpha1, gamma1 = np.array(gains, dtype=float).reshape(-1, 2).T
     return alpha1, gamma1
+
+
+@functools.lru_cache(maxsize=1024)
+def _axis_update(m: float, d: float, k: float, dt: float) -> tuple[tuple[float, ...], ...]:
+    """Rows ``(Δy, ẏ')`` of one axis' step as gains on ``(y, ẏ, f)``; cached, since during a
+    stiffness ramp only the ramped axis changes from tick to tick."""
+    alpha1, gamma1 = axis_zoh_gains(m, d, k, dt)
+    a, b = k / m, d / m
+    return (
+        (-a * gamma1, alpha1, gamma1 / m),
+        (-a * alpha1, 1.0 - b * alpha1 - a * gamma1, alpha1 / m),
+    )
 
 
 class Admittance:
@@ -91,7 +112,7 @@ class Admittance:
         T_W_ref = setpoint.T_W_ref
         stack = self._stack
         np.subtract(T_W_d[:3, 3], T_W_ref[:3, 3], out=stack[0])
-        if setpoint.k_p[3:].any():  # the rotation error only acts through a rotational spring
+        if any(setpoint.k_p.tolist()[3:]):  # the rotation error only acts through a spring
             stack[1] = pinocchio.log3(T_W_d[:3, :3].dot(T_W_ref[:3, :3].T))
         else:
             stack[1] = 0.0
@@ -126,15 +147,16 @@ class Admittance:
         return depth > 0.0 and push > 0.0
 
     def _gains_for(self, m_p: np.ndarray, d_p: np.ndarray, k_p: np.ndarray) -> np.ndarray:
-        """(12, 18) map (y, ẏ, f) → (Δy, ẏ'), block-diagonal per axis; cached per parameters."""
+        """(12, 18) map (y, ẏ, f) → (Δy, ẏ'), block-diagonal per axis; cached per parameters.
+
+        Entry ``[6 r + i, 6 c + i]`` is axis i's gain from input c (y, ẏ, f) to output r.
+        """
         key = (m_p.tobytes(), d_p.tobytes(), k_p.tobytes())
         if key != self._gains_key:
-            alpha1, gamma1 = zoh_gains(m_p, d_p, k_p, self.dt)
-            a, b = k_p / m_p, d_p / m_p
-            blocks = (
-                (-a * gamma1, alpha1, gamma1 / m_p),
-                (-a * alpha1, 1.0 - b * alpha1 - a * gamma1, alpha1 / m_p),
-            )
-            self._gains = np.block([[np.diag(g) for g in row] for row in blocks])
+            per_axis = [
+                _axis_update(*axis, self.dt)
+                for axis in zip(m_p.tolist(), d_p.tolist(), k_p.tolist(), strict=True)
+            ]
+            self._gains.reshape(2, 6, 3, 6)[:, _AXES, :, _AXES] = per_axis
             self._gains_key = key
         return self._gains

@@ -99,7 +99,7 @@ class SafetyFilter:
         request = np.asarray(qdot, dtype=float)
         if request.shape != (9,):
             raise UsageError(f"qdot must have 9 entries, got shape {request.shape}")
-        if not np.isfinite(request).all():
+        if not all(map(math.isfinite, request.tolist())):
             self.nonfinite_count += 1
             self.begin_stop()
         if self._stop_u0 is not None:
@@ -121,5 +121,7 @@ class SafetyFilter:
     def _scale(v: np.ndarray, bound: np.ndarray) -> float:
         """Largest ``s ≤ 1`` with ``|s·v_i| ≤ bound_i``, the base (x, y) pair taken as a norm
         (``bound[0]``; its components are then within bound too)."""
-        ratio = max(max((np.abs(v) / bound).tolist()), math.hypot(v[0], v[1]) / bound[0])
+        values, bounds = v.tolist(), bound.tolist()
+        ratio = max(abs(x) / b for x, b in zip(values, bounds, strict=True))
+        ratio = max(ratio, math.hypot(values[0], values[1]) / bounds[0])
         return 1.0 if ratio <= 1.0 else 1.0 / ratio

@@ -11,13 +11,12 @@ re-entry, with ``x_ref`` and ``R_WP`` frozen during the ramp-out. On stale balan
 from __future__ import annotations
 
 import abc
-import dataclasses
+import functools
 import math
 from dataclasses import dataclass
 from typing import Protocol
 
 import numpy as np
-import pinocchio
 
 from balancebot.errors import UsageError
 from balancebot.interfaces import BalanceState, DzState, Setpoint
@@ -26,7 +25,6 @@ from balancebot.profiles import AdmittanceSection, RobotProfile
 STRATEGIES = ("transparent", "fsa", "mba", "hwa")
 
 P1_MIN_OFFSET_M = 1e-3  # FSA: below this ‖r − r*‖ the direction p1 keeps its last value
-_E_Z = np.array([0.0, 0.0, 1.0])
 _E_X = np.array([1.0, 0.0, 0.0])
 
 
@@ -40,7 +38,7 @@ class Strategy(Protocol):
         """Setpoint for this tick from the balance state and the measured handle pose/twist."""
 
 
-def _read_only(values: tuple[float, ...] | np.ndarray) -> np.ndarray:
+def _read_only(values: tuple[float, ...] | list[float] | np.ndarray) -> np.ndarray:
     array = np.array(values, dtype=float)
     array.flags.writeable = False
     return array
@@ -50,15 +48,21 @@ _ZERO6 = _read_only(np.zeros(6))
 _IDENTITY3 = _read_only(np.eye(3))
 
 
-def stable_setpoint(T_W_handle: np.ndarray, law: AdmittanceSection) -> Setpoint:
-    """The stable-state law: K = 0, the profile's mass and damping per W axis (R_WP = I)."""
-    return Setpoint(
-        T_W_ref=np.array(T_W_handle, dtype=float),
-        R_WP=_IDENTITY3,
-        m_p=_read_only(law.mass),
-        d_p=_read_only(law.damping),
-        k_p=_ZERO6,
-    )
+@functools.lru_cache(maxsize=8)
+def _law_arrays(
+    mass: tuple[float, ...], damping: tuple[float, ...]
+) -> tuple[np.ndarray, np.ndarray]:
+    """Read-only ``(m_p, d_p)`` of a stable law, built once per profile."""
+    return _read_only(mass), _read_only(damping)
+
+
+def stable_setpoint(T_W_handle: np.ndarray, law: AdmittanceSection, **floor: float) -> Setpoint:
+    """The stable-state law: K = 0, the profile's mass and damping per W axis (R_WP = I).
+
+    ``floor`` passes the optional floor fields of :class:`Setpoint` (HWA).
+    """
+    m_p, d_p = _law_arrays(law.mass, law.damping)
+    return Setpoint(np.array(T_W_handle, dtype=float), _IDENTITY3, m_p, d_p, _ZERO6, **floor)
 
 
 def hold_setpoint(T_W_handle: np.ndarray, robot: RobotProfile) -> Setpoint:
@@ -85,10 +89,14 @@ def principal_frame(p1_W: np.ndarray) -> np.ndarray:
 
     For a horizontal p1 this gives p3 = z.
     """
-    p1 = p1_W / math.sqrt(p1_W.dot(p1_W))
-    p2 = pinocchio.skew(_E_Z if abs(p1[2]) < 0.9 else _E_X).dot(p1)
-    p2 /= math.sqrt(p2.dot(p2))
-    return np.array((p1, p2, pinocchio.skew(p1).dot(p2))).T
+    x1, y1, z1 = p1_W.tolist()
+    n1 = math.sqrt(x1 * x1 + y1 * y1 + z1 * z1)
+    x1, y1, z1 = x1 / n1, y1 / n1, z1 / n1
+    x2, y2, z2 = (-y1, x1, 0.0) if abs(z1) < 0.9 else (0.0, -z1, y1)  # e_z × p1, e_x × p1
+    n2 = math.sqrt(x2 * x2 + y2 * y2 + z2 * z2)
+    x2, y2, z2 = x2 / n2, y2 / n2, z2 / n2
+    x3, y3, z3 = y1 * z2 - z1 * y2, z1 * x2 - x1 * z2, x1 * y2 - y1 * x2  # p1 × p2
+    return np.array(((x1, x2, x3), (y1, y2, y3), (z1, z2, z3)))
 
 
 class StiffnessRamp:
@@ -136,10 +144,12 @@ def inward_normal(edge_W: tuple[np.ndarray, np.ndarray], dz_W: np.ndarray) -> np
 
 def mirror_cop(cop_W: np.ndarray, point_W: np.ndarray, normal_in_W: np.ndarray) -> Mirror:
     """Mirror the CoP across the line through ``point_W`` with unit inward normal (all W, m)."""
-    inside = float(np.dot(cop_W - point_W, normal_in_W))  # > 0 on the DZ side
-    mirrored = cop_W - 2.0 * inside * normal_in_W
-    p1 = -normal_in_W if inside > 0.0 else normal_in_W
-    return Mirror(mirrored, abs(inside), np.array([p1[0], p1[1], 0.0]))
+    cx, cy = float(cop_W[0]), float(cop_W[1])
+    nx, ny = float(normal_in_W[0]), float(normal_in_W[1])
+    inside = (cx - float(point_W[0])) * nx + (cy - float(point_W[1])) * ny  # > 0 on the DZ side
+    mirrored = np.array((cx - 2.0 * inside * nx, cy - 2.0 * inside * ny))
+    sign = -1.0 if inside > 0.0 else 1.0
+    return Mirror(mirrored, abs(inside), np.array((sign * nx, sign * ny, 0.0)))
 
 
 def crossed_edge(balance: BalanceState) -> tuple[np.ndarray, np.ndarray]:
@@ -192,8 +202,9 @@ class HorizontalWall:
     def update(
         self, balance: BalanceState, T_W_handle: np.ndarray, v_W_handle: np.ndarray, t: float
     ) -> Setpoint:
-        return dataclasses.replace(
-            stable_setpoint(T_W_handle, self._law),
+        return stable_setpoint(
+            T_W_handle,
+            self._law,
             floor_z_W=self._z_floor_W,
             floor_stiffness=self._hwa.wall_stiffness,
             floor_damping=self._hwa.wall_damping,
@@ -211,8 +222,11 @@ class _SpringAssistance(abc.ABC):
 
     def __init__(self, robot: RobotProfile):
         self._law = robot.admittance
-        self._m_p = _read_only(robot.admittance.mass)
+        self._m_p, d_p = _law_arrays(robot.admittance.mass, robot.admittance.damping)
         self._k_p1 = robot.strategy.k_p1
+        self._d_p1_critical = 2.0 * math.sqrt(self._k_p1 * self._m_p[0])
+        self._spring_level = 0.0
+        self._spring_gains = (d_p, _ZERO6)  # read-only (d_p, k_p) at _spring_level
         self._ramp = StiffnessRamp(robot.strategy.stiffness_ramp_s)
         self._assisting = False
         self._previous_state = DzState.STABLE
@@ -249,10 +263,12 @@ class _SpringAssistance(abc.ABC):
             self._ramp.set_rising(False, t)
 
     def _spring_setpoint(self, T_W_ref: np.ndarray, p1_W: np.ndarray, level: float) -> Setpoint:
-        d_p = np.array(self._law.damping, dtype=float)
-        d_p[0] += level * (2.0 * np.sqrt(self._k_p1 * self._m_p[0]) - d_p[0])
-        k_p = np.zeros(6)
-        k_p[0] = level * self._k_p1
+        if level != self._spring_level:  # kept while the level holds (at 1 during assistance)
+            d_p = list(self._law.damping)
+            d_p[0] += level * (self._d_p1_critical - d_p[0])
+            k_p = (level * self._k_p1, 0.0, 0.0, 0.0, 0.0, 0.0)
+            self._spring_level, self._spring_gains = level, (_read_only(d_p), _read_only(k_p))
+        d_p, k_p = self._spring_gains
         return Setpoint(T_W_ref, principal_frame(p1_W), self._m_p, d_p, k_p)
 
     @abc.abstractmethod

@@ -59,6 +59,8 @@ class WholeBody:
         self._q_full = np.array(self.robot.state.q)
         self._q_full[:7] = (0, 0, 0, 0, 0, 0, 1)  # masked floating base at the origin
         self._q_in = np.empty(9)
+        self._q_key: bytes | None = None  # the q whose kinematics PlaCo holds
+        self._T_W_handle = np.eye(4)  # handle pose at that q, read-only
 
         solver = placo.KinematicsSolver(self.robot)
         solver.dt = self.dt
@@ -99,10 +101,20 @@ class WholeBody:
         return normals, np.full(BASE_SPEED_POLYGON_SIDES, bound)
 
     def _set_q(self, q: np.ndarray) -> None:
-        """Write the 9 joint positions into PlaCo and update the kinematics."""
+        """Write the 9 joint positions into PlaCo, update the kinematics and the handle pose.
+
+        Skipped when q is the one written last, so ``fk(q)`` then ``solve`` at the same
+        (in-limit) q update the kinematics once.
+        """
+        key = q.tobytes()
+        if key == self._q_key:
+            return
         self._q_full[self._q_idx] = q
         self.robot.state.q = self._q_full
         self.robot.update_kinematics()
+        self._q_key = key
+        self._T_W_handle = self.robot.get_T_world_frame(HANDLE_FRAME)
+        self._T_W_handle.flags.writeable = False  # shared by fk and solve until q changes
 
     def T_W_frame(self, q: np.ndarray, name: str) -> np.ndarray:
         """Pose (4×4) of URDF frame ``name`` in W for the joint positions q (9)."""
@@ -110,11 +122,9 @@ class WholeBody:
         return self.robot.get_T_world_frame(name)
 
     def fk(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """``(T_W_handle, T_W_ft_sensor)`` for the joint positions q (9)."""
+        """``(T_W_handle, T_W_ft_sensor)`` for the joint positions q (9); T_W_handle is read-only."""
         self._set_q(np.asarray(q, dtype=float))
-        return self.robot.get_T_world_frame(HANDLE_FRAME), self.robot.get_T_world_frame(
-            SENSOR_FRAME
-        )
+        return self._T_W_handle, self.robot.get_T_world_frame(SENSOR_FRAME)
 
     def solve(self, target: Target, state: RobotState) -> np.ndarray:
         """Joint velocities (9) that move the handle toward ``target`` within all limits.
@@ -128,20 +138,19 @@ class WholeBody:
         T_W_d, twist_W = target.T_W_d, target.twist_W
         np.maximum(q, self.q_min, out=self._q_in)
         self._set_q(np.minimum(self._q_in, self.q_max, out=self._q_in))
-        T_W_handle = self.robot.get_T_world_frame(HANDLE_FRAME)
-        p, R = T_W_handle[:3, 3], T_W_handle[:3, :3]
+        p, R = self._T_W_handle[:3, 3], self._T_W_handle[:3, :3]
         gain = self._ik.clik_gain
         v = twist_W[:3] + gain * (T_W_d[:3, 3] - p)
-        w = twist_W[3:] + gain * pin.log3(T_W_d[:3, :3] @ R.T)
-        speed_sq = v @ v
-        if not math.isfinite(q @ q + speed_sq + w @ w):  # NaN/inf in the state or target
+        w = twist_W[3:] + gain * pin.log3(T_W_d[:3, :3].dot(R.T))
+        speed_sq = v.dot(v)
+        if not math.isfinite(q.dot(q) + speed_sq + w.dot(w)):  # NaN/inf in the state or target
             raise IKError("non-finite measured state or target")
+        step = self.dt  # [s], shortened so that the hand speed stays within its limit
         if speed_sq > self._hand_speed**2:
-            scale = self._hand_speed / math.sqrt(speed_sq)
-            v, w = v * scale, w * scale
-        self._position_task.target_world = p + self.dt * v
-        self._orientation_task.R_world_frame = pin.exp3(self.dt * w) @ R
-        self._base_speed_constraint.b = self._base_normals @ self._q_in[:2] + self._base_c
+            step *= self._hand_speed / math.sqrt(speed_sq)
+        self._position_task.target_world = p + step * v
+        self._orientation_task.R_world_frame = pin.exp3(step * w).dot(R)
+        self._base_speed_constraint.b = self._base_normals.dot(self._q_in[:2]) + self._base_c
         try:
             dq = self._solver.solve(False)
         except RuntimeError as err:

@@ -13,7 +13,8 @@ its CoM ``c_S``, and a hand force f at the handle point ``p_S`` adds ``[f; p_S �
 5. first-order low-pass at ``filter_cutoff_hz`` (exact discretisation, per W component);
 6. :func:`smooth_deadband` on the force and torque norms separately.
 
-Handle inertia (acceleration forces) is not compensated.
+Handle inertia (acceleration forces) is not compensated. The per-tick arithmetic is on 3-vectors
+of plain floats (tuples), which is several times faster than numpy at this size.
 """
 
 from __future__ import annotations
@@ -22,12 +23,45 @@ import math
 from collections.abc import Sequence
 
 import numpy as np
-import pinocchio
 from scipy.constants import g as GRAVITY
 
 from balancebot.errors import DriverError
 from balancebot.interfaces import WrenchReading
 from balancebot.profiles import WrenchSection
+
+Vec3 = tuple[float, float, float]
+Rows3 = list[list[float]]  # a 3×3 matrix as its rows (``ndarray.tolist()``)
+
+
+def _cross(a: Sequence[float], b: Sequence[float]) -> Vec3:
+    """a × b."""
+    return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
+
+
+def _rotate(R: Rows3, v: Sequence[float]) -> Vec3:
+    """R v."""
+    return tuple(row[0] * v[0] + row[1] * v[1] + row[2] * v[2] for row in R)
+
+
+def _rotate_back(R: Rows3, v: Sequence[float]) -> Vec3:
+    """Rᵀ v."""
+    r0, r1, r2 = R
+    return tuple(r0[i] * v[0] + r1[i] * v[1] + r2[i] * v[2] for i in range(3))
+
+
+def _deadband(values: Sequence[float], threshold: float) -> tuple[float, ...]:
+    """:func:`smooth_deadband` on plain floats."""
+    if threshold <= 0.0:
+        return tuple(values)
+    norm = math.hypot(*values)
+    if norm <= threshold:
+        return (0.0,) * len(values)
+    if norm < 2.0 * threshold:
+        shrunk = (norm - threshold) ** 2 / (2.0 * threshold)
+    else:
+        shrunk = norm - 1.5 * threshold
+    scale = shrunk / norm
+    return tuple(x * scale for x in values)
 
 
 def smooth_deadband(vector: np.ndarray, threshold: float) -> np.ndarray:
@@ -35,16 +69,7 @@ def smooth_deadband(vector: np.ndarray, threshold: float) -> np.ndarray:
 
     The direction is kept; ``threshold`` δ = 0 passes the vector unchanged.
     """
-    if threshold <= 0.0:
-        return np.array(vector, dtype=float)
-    norm = math.sqrt(vector.dot(vector))
-    if norm <= threshold:
-        return np.zeros_like(vector)
-    if norm < 2.0 * threshold:
-        shrunk = (norm - threshold) ** 2 / (2.0 * threshold)
-    else:
-        shrunk = norm - 1.5 * threshold
-    return vector * (shrunk / norm)
+    return np.array(_deadband(np.asarray(vector, dtype=float).tolist(), threshold))
 
 
 class WrenchProcessor:
@@ -55,13 +80,13 @@ class WrenchProcessor:
         if dt <= 0.0:
             raise ValueError(f"dt must be > 0, got {dt}")
         self._section = wrench
-        self._weight_W = np.array([0.0, 0.0, -wrench.handle_mass * GRAVITY])
-        self._com_skew_S = pinocchio.skew(np.array(wrench.handle_com_S, dtype=float))
-        self._p_skew_S = pinocchio.skew(np.array(p_S_handle, dtype=float))
-        self._range_S = np.repeat([wrench.force_range, wrench.torque_range], 3)
-        self._alpha = -np.expm1(-2.0 * np.pi * wrench.filter_cutoff_hz * dt)
-        self._bias_S: np.ndarray | None = None
-        self._filtered_W = np.zeros(6)
+        self._weight_W = (0.0, 0.0, -wrench.handle_mass * GRAVITY)
+        self._com_S = tuple(float(c) for c in wrench.handle_com_S)
+        self._p_S = tuple(float(c) for c in p_S_handle)
+        self._range_S = (wrench.force_range,) * 3 + (wrench.torque_range,) * 3
+        self._alpha = -math.expm1(-2.0 * math.pi * wrench.filter_cutoff_hz * dt)
+        self._bias_S: tuple[float, ...] | None = None
+        self._filtered_W = (0.0,) * 6
         self._output_W = np.zeros(6)
         self.rejected = 0  # non-finite readings dropped
         self.last_good_t: float | None = None  # time stamp of the last accepted reading [s]
@@ -69,12 +94,16 @@ class WrenchProcessor:
     @property
     def bias_S(self) -> np.ndarray | None:
         """Sensor offset [N; N·m] in S, None until :meth:`set_bias`."""
-        return None if self._bias_S is None else self._bias_S.copy()
+        return None if self._bias_S is None else np.array(self._bias_S)
 
     def gravity_S(self, R_W_S: np.ndarray) -> np.ndarray:
         """The unloaded handle's reading [N; N·m] in S at orientation ``R_W_S``."""
-        force_S = R_W_S.T.dot(self._weight_W)
-        return np.concatenate((force_S, self._com_skew_S.dot(force_S)))
+        return np.array(self._gravity_S(R_W_S.tolist()))
+
+    def _gravity_S(self, R_W_S: Rows3) -> tuple[float, ...]:
+        """``[R_W_Sᵀ·weight_W ; c_S × R_W_Sᵀ·weight_W]`` on plain floats."""
+        force_S = _rotate_back(R_W_S, self._weight_W)
+        return force_S + _cross(self._com_S, force_S)
 
     def set_bias(self, readings_S: Sequence[np.ndarray] | np.ndarray, R_W_S: np.ndarray) -> None:
         """Tare from ≥ ``bias_samples`` raw ``wrench_S`` (6,) taken at rest, handle unloaded.
@@ -88,9 +117,11 @@ class WrenchProcessor:
             )
         if not np.all(np.isfinite(samples_S)):
             raise DriverError("non-finite F/T readings while taring the handle sensor")
-        self._check_range(np.abs(samples_S).max(axis=0))
-        self._bias_S = samples_S.mean(axis=0) - self.gravity_S(R_W_S)
-        self._filtered_W = np.zeros(6)
+        peak_S = np.abs(samples_S).max(axis=0)
+        if not (peak_S <= self._range_S).all():
+            self._raise_out_of_range(peak_S)
+        self._bias_S = tuple((samples_S.mean(axis=0) - self.gravity_S(R_W_S)).tolist())
+        self._filtered_W = (0.0,) * 6
         self._output_W = np.zeros(6)
 
     def update(self, reading: WrenchReading, R_W_S: np.ndarray) -> np.ndarray:
@@ -98,28 +129,37 @@ class WrenchProcessor:
         if self._bias_S is None:
             raise RuntimeError("WrenchProcessor.update() before set_bias()")
         raw_S = np.asarray(reading.wrench_S, dtype=float)
-        if raw_S.shape != (6,) or not np.isfinite(raw_S).all():
+        if raw_S.shape != (6,):
             self.rejected += 1
             return self._output_W.copy()
-        self._check_range(raw_S)
-        human_S = raw_S - self._bias_S - self.gravity_S(R_W_S)
-        force_S = human_S[:3]
-        torque_S = human_S[3:] - self._p_skew_S.dot(force_S)
-        wrench_W = np.concatenate((R_W_S.dot(force_S), R_W_S.dot(torque_S)))
-        self._filtered_W += self._alpha * (wrench_W - self._filtered_W)
-        self._output_W = np.concatenate(
-            (
-                smooth_deadband(self._filtered_W[:3], self._section.deadband_force),
-                smooth_deadband(self._filtered_W[3:], self._section.deadband_torque),
-            )
+        raw = raw_S.tolist()
+        in_range = all(abs(x) <= limit for x, limit in zip(raw, self._range_S, strict=True))
+        if not in_range:  # NaN fails the comparison too
+            if not all(map(math.isfinite, raw)):
+                self.rejected += 1
+                return self._output_W.copy()
+            self._raise_out_of_range(raw_S)
+        R = R_W_S.tolist()
+        # the hand alone, in S: w = wrench_S − bias_S − gravity_S(R_W_S)
+        hand_S = [x - b - g for x, b, g in zip(raw, self._bias_S, self._gravity_S(R), strict=True)]
+        force_S = hand_S[:3]
+        shift_S = _cross(self._p_S, force_S)
+        torque_S = [x - m for x, m in zip(hand_S[3:], shift_S, strict=True)]  # τ − p_S × f
+        wrench_W = _rotate(R, force_S) + _rotate(R, torque_S)
+        alpha = self._alpha
+        self._filtered_W = filtered = tuple(
+            y + alpha * (x - y) for x, y in zip(wrench_W, self._filtered_W, strict=True)
+        )
+        self._output_W = np.array(
+            _deadband(filtered[:3], self._section.deadband_force)
+            + _deadband(filtered[3:], self._section.deadband_torque)
         )
         self.last_good_t = reading.t
         return self._output_W.copy()
 
-    def _check_range(self, raw_S: np.ndarray) -> None:
-        if (np.abs(raw_S) > self._range_S).any():
-            force, torque = np.abs(raw_S[:3]).max(), np.abs(raw_S[3:]).max()
-            raise DriverError(
-                f"F/T reading out of range: |f| {force:.1f} N (range {self._section.force_range}),"
-                f" |τ| {torque:.2f} N·m (range {self._section.torque_range})"
-            )
+    def _raise_out_of_range(self, raw_S: np.ndarray) -> None:
+        force, torque = np.abs(raw_S[:3]).max(), np.abs(raw_S[3:]).max()
+        raise DriverError(
+            f"F/T reading out of range: |f| {force:.1f} N (range {self._section.force_range}),"
+            f" |τ| {torque:.2f} N·m (range {self._section.torque_range})"
+        )

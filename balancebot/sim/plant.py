@@ -31,7 +31,6 @@ from scipy.optimize import least_squares
 from balancebot.interfaces import HumanSample, RobotState, WrenchReading
 from balancebot.profiles import RobotProfile, SubjectProfile
 from balancebot.robot_model import (
-    BASE_YAW_ACCELERATION_MAX,
     JOINT_NAMES,
     URDF_PATH,
     T_B_handle,
@@ -275,7 +274,7 @@ class Plant:
         self._max_speed = np.array([joints[n][2] for n in JOINT_NAMES])
         lim = self.profile.limits
         self._max_acc = np.array(
-            [lim.base_acceleration, lim.base_acceleration, BASE_YAW_ACCELERATION_MAX]
+            [lim.base_acceleration, lim.base_acceleration, lim.base_yaw_acceleration]
             + [lim.arm_acceleration] * 6
         )
         self.sensor_link, self.handle_link = links[SENSOR_LINK], links[HANDLE_LINK]

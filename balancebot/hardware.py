@@ -1,0 +1,246 @@
+"""The loop's four roles for ``run`` (hardware) and ``run --dry-run`` (emulators), and the
+start-up checks both go through before the F/T bias and the loop.
+
+Hardware: the Xsens MVN receiver, the Net F/T client or the UR flange sensor, the UR16e and the
+SUMMIT-XL base behind :class:`KairosRobot`, paced by the UR controller. Dry run: the Xsens and
+Net F/T emulators on loopback free ports, streaming from background threads (the loop itself
+stays single-threaded), a :class:`KinematicRobot` stand-in with the handle in front of the
+synthetic person, paced by a :class:`RealTimeClock`. Frames as in DESIGN §3 (W: z up, x the
+way the person faces).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator, Mapping
+from contextlib import ExitStack, contextmanager
+from dataclasses import fields, is_dataclass
+
+import numpy as np
+from scipy.constants import g as GRAVITY
+
+from balancebot.clock import RealTimeClock
+from balancebot.drivers.base import SummitBase
+from balancebot.drivers.kairos import KairosRobot
+from balancebot.drivers.netft import NetFTClient
+from balancebot.drivers.netft_emulator import NetFTEmulator
+from balancebot.drivers.ur import URArm, URClock, URFlangeWrench
+from balancebot.drivers.xsens import XsensReceiver
+from balancebot.drivers.xsens_emulator import Motion, SyntheticPerson, XsensEmulator
+from balancebot.errors import DriverError
+from balancebot.interfaces import WrenchSource
+from balancebot.kinematic_robot import KinematicRobot
+from balancebot.loop import Roles
+from balancebot.profiles import (
+    RobotProfile,
+    SubjectProfile,
+    WrenchSection,
+    XsensEndpoint,
+)
+from balancebot.robot_model import (
+    ARM_JOINTS,
+    BASE_TRAVEL_M,
+    JOINT_NAMES,
+    UR16E,
+    T_B_ft_sensor,
+    T_W_base,
+    base_q_for_handle,
+)
+
+LOOPBACK = "127.0.0.1"
+# Joint position limits (9) of the URDF: base x, y [m], yaw [rad], then the arm joints [rad].
+Q_MAX = np.r_[BASE_TRAVEL_M, BASE_TRAVEL_M, 2 * np.pi, [link.q_limit for link in UR16E]]
+Q_MIN = -Q_MAX
+ARM_Q_TOLERANCE_RAD = 0.3  # largest start-up distance of an arm joint from ik.preferred_arm_q
+STARTUP_TIMEOUT_S = 3.0  # for the first mocap sample and the first F/T reading
+# Dry run: the handle at the synthetic person's right hand height, in front of them, in W [m]
+# (the person's ankles are at x = 0, y = ±stance/2, the right hand near y = −0.18).
+DRY_RUN_HANDLE_XY_W = (0.30, -0.18)
+DRY_RUN_XSENS_RATE_HZ = 240.0  # MVN's usual network stream rate
+DRY_RUN_NETFT_RATE_HZ = 500.0  # records per second, one per datagram (RDT real-time mode)
+
+
+def handle_weight_S(q: np.ndarray, wrench: WrenchSection) -> np.ndarray:
+    """What an unloaded sensor reads at joint state ``q`` (9): the handle's weight in S,
+    ``[f (N); τ (N·m)]`` with the moment about the sensor origin (mass and CoM from the profile).
+    """
+    R_W_S = (T_W_base(q[:3]) @ T_B_ft_sensor(q[3:]))[:3, :3]
+    force_S = R_W_S.T @ np.array([0.0, 0.0, -wrench.handle_mass * GRAVITY])
+    return np.concatenate([force_S, np.cross(wrench.handle_com_S, force_S)])
+
+
+class _HandleWeight:
+    """The emulated sensor's wrench: :func:`handle_weight_S` at the stand-in's pose, recomputed
+    only when the pose changed (the emulator asks faster than the loop moves)."""
+
+    def __init__(self, stand_in: KinematicRobot, wrench: WrenchSection):
+        self._stand_in, self._wrench = stand_in, wrench
+        self._q: np.ndarray | None = None
+        self._wrench_S = np.zeros(6)
+
+    def __call__(self, _t: float) -> np.ndarray:
+        q = self._stand_in.q  # replaced, never mutated, by each command: identity = same pose
+        if q is not self._q:
+            self._q, self._wrench_S = q, handle_weight_S(q, self._wrench)
+        return self._wrench_S
+
+
+@contextmanager
+def hardware_roles(robot: RobotProfile) -> Iterator[Roles]:
+    """Connect to the arm, the base, the mocap and the F/T sensor named in the robot profile.
+
+    The UR paces the loop (:class:`URClock`); ``drivers.wrench`` picks the Net F/T box or the
+    UR flange sensor. Leaving the context stops the robot and closes every connection.
+    """
+    drivers = robot.drivers
+    with ExitStack() as stack:
+        arm = stack.enter_context(URArm(drivers.ur, robot.limits, robot.control))
+        clock = URClock(arm)
+        mocap = stack.enter_context(XsensReceiver(drivers.xsens, clock.now))
+        wrench_source: WrenchSource
+        if drivers.wrench == "netft":
+            wrench_source = stack.enter_context(NetFTClient(drivers.netft, clock))
+        else:
+            wrench_source = URFlangeWrench(arm, clock)
+        base = stack.enter_context(SummitBase(drivers.base))
+        kairos = stack.enter_context(KairosRobot(arm, base, clock))
+        yield Roles(mocap=mocap, wrench_source=wrench_source, robot=kairos, clock=clock)
+
+
+@contextmanager
+def dry_run_roles(
+    robot: RobotProfile, subject: SubjectProfile, motion: Motion = "lean-fwd"
+) -> Iterator[Roles]:
+    """Emulated streams on loopback and a kinematic stand-in: everything but the motors.
+
+    A :class:`SyntheticPerson` doing ``motion`` with the subject's stance streams MVN datagrams;
+    the Net F/T emulator reads the handle's weight at the stand-in's current pose (nobody holds
+    the handle); the stand-in starts at ``ik.preferred_arm_q`` with the handle at
+    :data:`DRY_RUN_HANDLE_XY_W`.
+    """
+    clock = RealTimeClock(robot.control.dt)
+    arm_q = np.array(robot.ik.preferred_arm_q)
+    q0 = np.r_[base_q_for_handle(np.array(DRY_RUN_HANDLE_XY_W), arm_q), arm_q]
+    stand_in = KinematicRobot(q0, robot.control.dt, Q_MIN, Q_MAX, now=clock.now)
+    # port 0 (an ephemeral port) is below the profile's range, hence model_construct
+    endpoint = XsensEndpoint.model_construct(host=LOOPBACK, port=0, sender=LOOPBACK)
+    person = SyntheticPerson(motion, stance_width_m=subject.stance_width)
+    with ExitStack() as stack:
+        mocap = stack.enter_context(XsensReceiver(endpoint, clock.now))
+        xsens = stack.enter_context(
+            XsensEmulator(person, LOOPBACK, mocap.port, DRY_RUN_XSENS_RATE_HZ)
+        )
+        xsens.start()
+        netft = robot.drivers.netft
+        ft_emulator = stack.enter_context(
+            NetFTEmulator(
+                LOOPBACK,
+                0,
+                rate_hz=DRY_RUN_NETFT_RATE_HZ,
+                counts_per_force=netft.counts_per_force,
+                counts_per_torque=netft.counts_per_torque,
+                wrench=_HandleWeight(stand_in, robot.wrench),
+            )
+        )
+        ft_endpoint = netft.model_copy(update={"host": LOOPBACK, "port": ft_emulator.address[1]})
+        wrench_source = stack.enter_context(NetFTClient(ft_endpoint, clock))
+        yield Roles(mocap=mocap, wrench_source=wrench_source, robot=stand_in, clock=clock)
+
+
+def startup_checks(roles: Roles, robot: RobotProfile, timeout_s: float = STARTUP_TIMEOUT_S) -> None:
+    """Before the bias: the robot answers, the mocap and the F/T sensor stream, the joints are
+    within their limits and the arm near ``ik.preferred_arm_q``.
+
+    Zero velocities are commanded while waiting (the loop's ticks are the robot's heartbeat).
+    Raises one :class:`DriverError` listing every failed check with what to do about it.
+    """
+    try:
+        state = roles.robot.read()
+    except DriverError as err:
+        raise DriverError(f"start-up check failed: the robot does not answer: {err}") from None
+    sample_seen = reading_seen = False
+    t0 = roles.clock.now()
+    while not (sample_seen and reading_seen) and roles.clock.now() - t0 < timeout_s:
+        roles.robot.command(np.zeros(9))
+        sample_seen = roles.mocap.latest() is not None or sample_seen
+        reading_seen = roles.wrench_source.latest() is not None or reading_seen
+        roles.clock.wait()
+    failures = []
+    if not sample_seen:
+        failures.append(_no_mocap(roles, robot, timeout_s))
+    if not reading_seen:
+        failures.append(_no_wrench(roles, robot, timeout_s))
+    failures += _joint_problems(state.q, robot)
+    if failures:
+        raise DriverError("start-up checks failed:\n  - " + "\n  - ".join(failures))
+
+
+def stream_counts(roles: Roles) -> dict[str, dict[str, object]]:
+    """Health counters of the mocap and F/T streams (malformed, lost, …), where they keep them."""
+    counts = {}
+    for name, source in (("mocap", roles.mocap), ("wrench", roles.wrench_source)):
+        stats = getattr(source, "stats", None)
+        if is_dataclass(stats):
+            counts[name] = {f.name: _plain(getattr(stats, f.name)) for f in fields(stats)}
+    return counts
+
+
+def _plain(value: object) -> object:
+    """A counter value as JSON-ready data (read-only mappings and tuples copied)."""
+    if isinstance(value, Mapping):
+        return dict(value)
+    return list(value) if isinstance(value, tuple) else value
+
+
+def _no_mocap(roles: Roles, robot: RobotProfile, timeout_s: float) -> str:
+    xsens = robot.drivers.xsens
+    where = f"UDP {xsens.host}:{getattr(roles.mocap, 'port', xsens.port)}"
+    stats = getattr(roles.mocap, "stats", None)
+    seen = (
+        f" ({stats.received} datagrams accepted, {sum(stats.malformed.values())} malformed, "
+        f"{stats.foreign} from other senders)"
+        if stats is not None
+        else ""
+    )
+    sender = f" from {xsens.sender}" if xsens.sender else ""
+    return (
+        f"no Xsens MVN sample on {where}{sender} within {timeout_s:g} s{seen}: start the MVN "
+        "network streamer (UDP, position + quaternion, joint angles, centre of mass) to this "
+        "address, and check drivers.xsens in the robot profile"
+    )
+
+
+def _no_wrench(roles: Roles, robot: RobotProfile, timeout_s: float) -> str:
+    if robot.drivers.wrench == "ur":
+        return (
+            f"no reading from the UR flange F/T sensor at {robot.drivers.ur.host} within "
+            f"{timeout_s:g} s: check the RTDE connection and that the robot is not in "
+            "protective stop"
+        )
+    address = getattr(roles.wrench_source, "address", robot.drivers.netft.host)
+    return (
+        f"no reading from the Net F/T at {address} within {timeout_s:g} s: check its power, "
+        "cable and IP address (drivers.netft) and that RDT output is enabled in its web page"
+    )
+
+
+def _joint_problems(q: np.ndarray, robot: RobotProfile) -> list[str]:
+    problems = []
+    for name, value, low, high in zip(JOINT_NAMES, q, Q_MIN, Q_MAX, strict=True):
+        if not low <= value <= high:
+            problems.append(
+                f"joint {name} at {value:.3f} is outside its limits [{low:.3f}, {high:.3f}]: "
+                "bring it back inside before running"
+            )
+    preferred = np.array(robot.ik.preferred_arm_q)
+    far = np.abs(q[3:] - preferred) > ARM_Q_TOLERANCE_RAD
+    if far.any():
+        names = ", ".join(
+            f"{name} {value:.2f} rad (preferred {want:.2f})"
+            for name, value, want, is_far in zip(ARM_JOINTS, q[3:], preferred, far, strict=True)
+            if is_far
+        )
+        problems.append(
+            f"the arm is more than {ARM_Q_TOLERANCE_RAD:g} rad from ik.preferred_arm_q: {names}; "
+            "move it to the preferred configuration with the pendant before running"
+        )
+    return problems

@@ -1,0 +1,74 @@
+"""``balancebot run`` on the robot, or ``--dry-run`` against the emulators: profiles → roles →
+start-up checks → :func:`balancebot.session.run_session` → ``log.csv`` and ``meta.json``."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import click
+
+from balancebot.errors import UsageError
+from balancebot.hardware import dry_run_roles, hardware_roles, startup_checks, stream_counts
+from balancebot.loop import ControlTick, LoopSummary, Roles
+from balancebot.profiles import load_robot, load_subject
+from balancebot.recording import write_json_atomic
+from balancebot.robot_model import URDF_PATH
+from balancebot.session import run_session
+
+
+def run_hardware(
+    robot_path: Path,
+    subject_path: Path,
+    strategy: str,
+    duration_s: float,
+    out_dir: Path,
+    dry_run: bool,
+) -> LoopSummary:
+    """One session at the control rate; writes ``out_dir/log.csv`` and ``out_dir/meta.json``.
+
+    Refuses to overwrite an earlier run's log. Prints a short end summary and returns it.
+    """
+    robot, subject = load_robot(robot_path), load_subject(subject_path)
+    if not duration_s > 0:
+        raise UsageError(f"--duration must be positive, got {duration_s:g} s")
+    log_path = Path(out_dir) / "log.csv"
+    if log_path.exists():
+        raise UsageError(f"{log_path} already exists: choose another --out to keep that run")
+    tick = ControlTick(robot, subject, strategy, URDF_PATH)
+    mode = "dry-run" if dry_run else "hardware"
+    meta = {
+        "command": "run",
+        "mode": mode,
+        "strategy": strategy,
+        "duration_s": duration_s,
+        "robot_profile": str(robot_path),
+        "subject_profile": str(subject_path),
+        "robot": robot.model_dump(),
+        "subject": subject.model_dump(),
+    }
+    roles_context = dry_run_roles(robot, subject) if dry_run else hardware_roles(robot)
+    click.echo(f"{mode}: {strategy} for {duration_s:g} s, subject {subject.id}, log {log_path}")
+    with roles_context as roles:
+        startup_checks(roles, robot)
+        click.echo("start-up checks passed; biasing the F/T sensor: keep the handle unloaded")
+        try:
+            summary = run_session(tick, roles, log_path, meta, duration_s)
+        finally:
+            _record_stream_counts(log_path.with_name("meta.json"), roles)
+    faults = ", ".join(f"{name} ×{n}" for name, n in summary.faults.items()) or "none"
+    click.echo(
+        f"{summary.ticks} rows in {summary.duration_s:.1f} s "
+        f"({summary.ticks / max(summary.duration_s, 1e-9):.0f} Hz); ended: {summary.reason}; "
+        f"faults: {faults}; tick median {summary.tick_us_median:.0f} µs, "
+        f"p99 {summary.tick_us_p99:.0f} µs"
+    )
+    return summary
+
+
+def _record_stream_counts(meta_path: Path, roles: Roles) -> None:
+    """Add the streams' health counters (malformed, lost, …) to the finished meta file."""
+    if not meta_path.exists():  # the session failed before writing it; that error stands
+        return
+    record = json.loads(meta_path.read_text(encoding="utf-8"))
+    write_json_atomic(meta_path, {**record, "streams": stream_counts(roles)})

@@ -1,0 +1,77 @@
+"""``run --dry-run`` end to end: emulated MVN and Net F/T streams on loopback, the kinematic
+stand-in and the real-time clock, through the same start-up checks, session and loop."""
+
+from __future__ import annotations
+
+import json
+from contextlib import contextmanager
+
+import numpy as np
+import pytest
+
+from balancebot import run_hardware as run_module
+from balancebot.analysis.runlog import read_run_log
+from balancebot.errors import UsageError
+from balancebot.hardware import dry_run_roles
+from balancebot.profiles import DEFAULT_ROBOT, DEFAULT_SUBJECT, load_subject, write_subject
+from balancebot.recording import LOG_COLUMNS
+from balancebot.run_hardware import run_hardware
+
+DURATION_S = 3.0
+
+
+def test_dry_run_logs_at_the_control_rate_and_ends_at_rest(tmp_path, monkeypatch, capsys):
+    used = []
+
+    @contextmanager
+    def recording_roles(robot, subject):
+        with dry_run_roles(robot, subject) as roles:
+            used.append(roles)
+            yield roles
+
+    monkeypatch.setattr(run_module, "dry_run_roles", recording_roles)
+    out = tmp_path / "run"
+    summary = run_hardware(DEFAULT_ROBOT, DEFAULT_SUBJECT, "mba", DURATION_S, out, dry_run=True)
+
+    log = read_run_log(out / "log.csv", required=LOG_COLUMNS)
+    assert len(log) == summary.ticks
+    t = log["t"]
+    assert t[-1] >= DURATION_S
+    assert np.median(np.diff(t)) == pytest.approx(0.002, rel=0.05)  # 500 Hz
+    assert summary.ticks >= 0.8 * 500 * DURATION_S
+    assert summary.reason == "duration" and not summary.faults
+    assert log["fresh"][t > 0.1].all()  # the emulated person kept streaming
+    assert log["mode"][-1] == "stop"
+    assert (log["dz_state"] == 2).any()  # the lean left the DZ: MBA was exercised
+    assert np.isfinite(log["cop_x"]).all() and np.isfinite(log["f_x"]).all()
+    assert np.abs(log["f_z"]).max() < 1.0  # the handle's weight is compensated
+
+    meta = json.loads((out / "meta.json").read_text())
+    assert meta["mode"] == "dry-run" and meta["status"] == "finished"
+    assert meta["summary"]["ticks"] == summary.ticks
+    assert meta["streams"]["mocap"]["delivered"] > 0
+    assert meta["streams"]["wrench"]["received"] > 0
+
+    (roles,) = used
+    assert roles.robot.stopped
+    np.testing.assert_array_equal(roles.robot.qd, np.zeros(9))
+    printed = capsys.readouterr().out
+    assert f"{summary.ticks} rows" in printed and "ended: duration" in printed
+
+
+def test_an_earlier_run_is_never_overwritten(tmp_path):
+    (tmp_path / "log.csv").write_text("t\n")
+    with pytest.raises(UsageError, match="already exists"):
+        run_hardware(DEFAULT_ROBOT, DEFAULT_SUBJECT, "fsa", 1.0, tmp_path, dry_run=True)
+
+
+def test_a_subject_without_a_deadband_zone_is_refused(tmp_path):
+    subject = load_subject(DEFAULT_SUBJECT).model_copy(update={"dz": None})
+    path = write_subject(subject, tmp_path / "nodz.toml")
+    with pytest.raises(UsageError, match="calibrate"):
+        run_hardware(DEFAULT_ROBOT, path, "fsa", 1.0, tmp_path / "run", dry_run=True)
+
+
+def test_an_unknown_strategy_is_refused(tmp_path):
+    with pytest.raises(UsageError, match="unknown strategy 'abc'"):
+        run_hardware(DEFAULT_ROBOT, DEFAULT_SUBJECT, "abc", 1.0, tmp_path / "run", dry_run=True)
