@@ -18,6 +18,7 @@ from balancebot.drivers.netft_emulator import emulate_netft
 from balancebot.drivers.xsens_emulator import emulate_xsens
 from balancebot.errors import BalancebotError
 from balancebot.profiles import DEFAULT_ROBOT, DEFAULT_SUBJECT, load_robot, load_subject
+from balancebot.reporting import report, stats
 
 ROBOT_OPTION = click.option(
     "--robot",
@@ -233,6 +234,8 @@ def emulate() -> None:
 emulate.add_command(emulate_xsens)
 emulate.add_command(emulate_netft)
 cli.add_command(calibrate)
+cli.add_command(report)
+cli.add_command(stats)
 
 
 def main() -> None:

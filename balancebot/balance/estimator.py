@@ -39,7 +39,7 @@ FEET_MOVE_TOL = 2e-4  # m (ankle x, y) and unitless (foot x axis x, y): below it
 
 
 def _frozen(arr: np.ndarray) -> np.ndarray:
-    """The array made read-only: states share it until it changes."""
+    """The array made read-only: successive states share it until it is replaced."""
     arr.flags.writeable = False
     return arr
 
@@ -64,7 +64,7 @@ class BalanceEstimator:
         self._com_prev: tuple[float, float, float] | None = None  # t [s], x, y [m]
         self._vel = (0.0, 0.0)
         self._cop = (0.0, 0.0)
-        self._cop_W_arr = _frozen(np.zeros(2))  # the CoP as states share it until it changes
+        self._cop_W_arr = _frozen(np.zeros(2))  # _cop as an array, shared by the states
         self._last_inside: tuple[float, float] | None = None
         self._condition = DzState.STABLE
         self._edge: int | None = None

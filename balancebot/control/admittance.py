@@ -19,7 +19,6 @@ so a stiff floor is stable at any dt.
 
 from __future__ import annotations
 
-import functools
 import math
 
 import numpy as np
@@ -30,7 +29,6 @@ from balancebot.interfaces import Setpoint, Target
 _SMALL_PHASE = 1e-6  # |r| below which sinh(r)/r, sin(r)/r use their series
 _SMALL_DAMPING = 1e-4  # d·dt/m below which the k = 0 gain uses its series
 _SMALL_STIFFNESS = 1e-9  # k·dt²/m below which the k = 0 gain is exact to that order
-_AXES = np.arange(6)
 
 
 def axis_zoh_gains(m: float, d: float, k: float, dt: float) -> tuple[float, float]:
@@ -48,10 +46,8 @@ def axis_zoh_gains(m: float, d: float, k: float, dt: float) -> tuple[float, floa
     r = math.sqrt(abs(q))
     over = q >= 0.0
     cos_like = math.cosh(r) if over else math.cos(r)
-    if r <= _SMALL_PHASE:
-        sinc_like = 1.0 + q / 6.0
-    else:
-        sinc_like = (math.sinh(r) if over else math.sin(r)) / r
+    sin_like = math.sinh(r) if over else math.sin(r)
+    sinc_like = sin_like / r if r > _SMALL_PHASE else 1.0 + q / 6.0
     decay = math.exp(-beta * dt)
     alpha1 = decay * dt * sinc_like
     if a * dt**2 > _SMALL_STIFFNESS:
@@ -67,15 +63,15 @@ def zoh_gains(
     m: np.ndarray, d: np.ndarray, k: np.ndarray, dt: float
 ) -> tuple[np.ndarray, np.ndarray]:
     """:func:`axis_zoh_gains` of every axis: arrays ``(α1, γ1)`` for arrays m, d, k."""
-    gains = [axis_zoh_gains(*axis, dt) for axis in zip(m.tolist(), d.tolist(), k.tolist())]
+    gains = [
+        axis_zoh_gains(*axis, dt) for axis in zip(m.tolist(), d.tolist(), k.tolist(), strict=True)
+    ]
     alpha1, gamma1 = np.array(gains, dtype=float).reshape(-1, 2).T
     return alpha1, gamma1
 
 
-@functools.lru_cache(maxsize=1024)
 def _axis_update(m: float, d: float, k: float, dt: float) -> tuple[tuple[float, ...], ...]:
-    """Rows ``(Δy, ẏ')`` of one axis' step as gains on ``(y, ẏ, f)``; cached, since during a
-    stiffness ramp only the ramped axis changes from tick to tick."""
+    """Rows ``(Δy, ẏ')`` of one axis' step as gains on ``(y, ẏ, f)``."""
     alpha1, gamma1 = axis_zoh_gains(m, d, k, dt)
     a, b = k / m, d / m
     return (
@@ -97,6 +93,8 @@ class Admittance:
         self._T_template = np.eye(4)
         self._gains_key: tuple[bytes, bytes, bytes] | None = None
         self._gains = np.zeros((12, 18))
+        self._axis_gains = self._gains.reshape(2, 6, 3, 6)  # view: [r, i, c, i] = axis i's gains
+        self._axis_params: list[tuple[float, float, float] | None] = [None] * 6  # (m, d, k)
 
     def reset(self, T_W_handle: np.ndarray) -> None:
         """Bumpless start: x_d = the measured handle pose, ẋ_d = 0."""
@@ -147,16 +145,16 @@ class Admittance:
         return depth > 0.0 and push > 0.0
 
     def _gains_for(self, m_p: np.ndarray, d_p: np.ndarray, k_p: np.ndarray) -> np.ndarray:
-        """(12, 18) map (y, ẏ, f) → (Δy, ẏ'), block-diagonal per axis; cached per parameters.
+        """(12, 18) map (y, ẏ, f) → (Δy, ẏ'), block-diagonal per axis: entry ``[6 r + i, 6 c + i]``
+        is axis i's gain from input c (y, ẏ, f) to output r.
 
-        Entry ``[6 r + i, 6 c + i]`` is axis i's gain from input c (y, ẏ, f) to output r.
+        Cached; only the axes whose parameters changed are recomputed (one during a stiffness ramp).
         """
         key = (m_p.tobytes(), d_p.tobytes(), k_p.tobytes())
         if key != self._gains_key:
-            per_axis = [
-                _axis_update(*axis, self.dt)
-                for axis in zip(m_p.tolist(), d_p.tolist(), k_p.tolist(), strict=True)
-            ]
-            self._gains.reshape(2, 6, 3, 6)[:, _AXES, :, _AXES] = per_axis
+            for i, axis in enumerate(zip(m_p.tolist(), d_p.tolist(), k_p.tolist(), strict=True)):
+                if axis != self._axis_params[i]:
+                    self._axis_gains[:, i, :, i] = _axis_update(*axis, self.dt)
+                    self._axis_params[i] = axis
             self._gains_key = key
         return self._gains

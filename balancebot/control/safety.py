@@ -22,6 +22,7 @@ stays zero until ``reset``.
 from __future__ import annotations
 
 import math
+import operator
 
 import numpy as np
 
@@ -122,6 +123,6 @@ class SafetyFilter:
         """Largest ``s ≤ 1`` with ``|s·v_i| ≤ bound_i``, the base (x, y) pair taken as a norm
         (``bound[0]``; its components are then within bound too)."""
         values, bounds = v.tolist(), bound.tolist()
-        ratio = max(abs(x) / b for x, b in zip(values, bounds, strict=True))
+        ratio = max(map(operator.truediv, map(abs, values), bounds))  # max |v_i| / bound_i
         ratio = max(ratio, math.hypot(values[0], values[1]) / bounds[0])
         return 1.0 if ratio <= 1.0 else 1.0 / ratio

@@ -61,7 +61,7 @@ def stable_setpoint(T_W_handle: np.ndarray, law: AdmittanceSection, **floor: flo
 
     ``floor`` passes the optional floor fields of :class:`Setpoint` (HWA).
     """
-    m_p, d_p = _law_arrays(law.mass, law.damping)
+    m_p, d_p = _law_arrays(tuple(law.mass), tuple(law.damping))
     return Setpoint(np.array(T_W_handle, dtype=float), _IDENTITY3, m_p, d_p, _ZERO6, **floor)
 
 
@@ -222,7 +222,7 @@ class _SpringAssistance(abc.ABC):
 
     def __init__(self, robot: RobotProfile):
         self._law = robot.admittance
-        self._m_p, d_p = _law_arrays(robot.admittance.mass, robot.admittance.damping)
+        self._m_p, d_p = _law_arrays(tuple(self._law.mass), tuple(self._law.damping))
         self._k_p1 = robot.strategy.k_p1
         self._d_p1_critical = 2.0 * math.sqrt(self._k_p1 * self._m_p[0])
         self._spring_level = 0.0

@@ -122,7 +122,7 @@ class WholeBody:
         return self.robot.get_T_world_frame(name)
 
     def fk(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """``(T_W_handle, T_W_ft_sensor)`` for the joint positions q (9); T_W_handle is read-only."""
+        """``(T_W_handle, T_W_ft_sensor)`` for the joint positions q (9); T_W_handle read-only."""
         self._set_q(np.asarray(q, dtype=float))
         return self._T_W_handle, self.robot.get_T_world_frame(SENSOR_FRAME)
 

@@ -20,6 +20,7 @@ of plain floats (tuples), which is several times faster than numpy at this size.
 from __future__ import annotations
 
 import math
+import operator
 from collections.abc import Sequence
 
 import numpy as np
@@ -31,6 +32,12 @@ from balancebot.profiles import WrenchSection
 
 Vec3 = tuple[float, float, float]
 Rows3 = list[list[float]]  # a 3×3 matrix as its rows (``ndarray.tolist()``)
+_ZERO3 = (0.0, 0.0, 0.0)
+
+
+def _sub(a: Sequence[float], b: Sequence[float]) -> Vec3:
+    """a − b."""
+    return (a[0] - b[0], a[1] - b[1], a[2] - b[2])
 
 
 def _cross(a: Sequence[float], b: Sequence[float]) -> Vec3:
@@ -40,28 +47,48 @@ def _cross(a: Sequence[float], b: Sequence[float]) -> Vec3:
 
 def _rotate(R: Rows3, v: Sequence[float]) -> Vec3:
     """R v."""
-    return tuple(row[0] * v[0] + row[1] * v[1] + row[2] * v[2] for row in R)
+    (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = R
+    return (
+        r00 * v[0] + r01 * v[1] + r02 * v[2],
+        r10 * v[0] + r11 * v[1] + r12 * v[2],
+        r20 * v[0] + r21 * v[1] + r22 * v[2],
+    )
 
 
 def _rotate_back(R: Rows3, v: Sequence[float]) -> Vec3:
     """Rᵀ v."""
-    r0, r1, r2 = R
-    return tuple(r0[i] * v[0] + r1[i] * v[1] + r2[i] * v[2] for i in range(3))
+    (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = R
+    return (
+        r00 * v[0] + r10 * v[1] + r20 * v[2],
+        r01 * v[0] + r11 * v[1] + r21 * v[2],
+        r02 * v[0] + r12 * v[1] + r22 * v[2],
+    )
 
 
-def _deadband(values: Sequence[float], threshold: float) -> tuple[float, ...]:
-    """:func:`smooth_deadband` on plain floats."""
+def _low_pass(y: Vec3, x: Vec3, alpha: float) -> Vec3:
+    """One step of the first-order filter, y + α (x − y)."""
+    return (
+        y[0] + alpha * (x[0] - y[0]),
+        y[1] + alpha * (x[1] - y[1]),
+        y[2] + alpha * (x[2] - y[2]),
+    )
+
+
+def _deadband_scale(norm: float, threshold: float) -> float:
+    """The factor :func:`smooth_deadband` scales a vector of norm ``norm`` by."""
     if threshold <= 0.0:
-        return tuple(values)
-    norm = math.hypot(*values)
+        return 1.0
     if norm <= threshold:
-        return (0.0,) * len(values)
+        return 0.0
     if norm < 2.0 * threshold:
-        shrunk = (norm - threshold) ** 2 / (2.0 * threshold)
-    else:
-        shrunk = norm - 1.5 * threshold
-    scale = shrunk / norm
-    return tuple(x * scale for x in values)
+        return (norm - threshold) ** 2 / (2.0 * threshold) / norm
+    return (norm - 1.5 * threshold) / norm
+
+
+def _deadband3(v: Vec3, threshold: float) -> Vec3:
+    """:func:`smooth_deadband` of a 3-vector of floats."""
+    scale = _deadband_scale(math.hypot(*v), threshold)
+    return _ZERO3 if scale == 0.0 else (v[0] * scale, v[1] * scale, v[2] * scale)
 
 
 def smooth_deadband(vector: np.ndarray, threshold: float) -> np.ndarray:
@@ -69,7 +96,9 @@ def smooth_deadband(vector: np.ndarray, threshold: float) -> np.ndarray:
 
     The direction is kept; ``threshold`` δ = 0 passes the vector unchanged.
     """
-    return np.array(_deadband(np.asarray(vector, dtype=float).tolist(), threshold))
+    vector = np.asarray(vector, dtype=float)
+    scale = _deadband_scale(math.sqrt(vector.dot(vector)), threshold)
+    return np.zeros(vector.shape) if scale == 0.0 else vector * scale
 
 
 class WrenchProcessor:
@@ -85,8 +114,8 @@ class WrenchProcessor:
         self._p_S = tuple(float(c) for c in p_S_handle)
         self._range_S = (wrench.force_range,) * 3 + (wrench.torque_range,) * 3
         self._alpha = -math.expm1(-2.0 * math.pi * wrench.filter_cutoff_hz * dt)
-        self._bias_S: tuple[float, ...] | None = None
-        self._filtered_W = (0.0,) * 6
+        self._bias_S: tuple[Vec3, Vec3] | None = None  # force, torque
+        self._filtered_W = (_ZERO3, _ZERO3)  # force, torque
         self._output_W = np.zeros(6)
         self.rejected = 0  # non-finite readings dropped
         self.last_good_t: float | None = None  # time stamp of the last accepted reading [s]
@@ -94,16 +123,17 @@ class WrenchProcessor:
     @property
     def bias_S(self) -> np.ndarray | None:
         """Sensor offset [N; N·m] in S, None until :meth:`set_bias`."""
-        return None if self._bias_S is None else np.array(self._bias_S)
+        return None if self._bias_S is None else np.array(self._bias_S[0] + self._bias_S[1])
 
     def gravity_S(self, R_W_S: np.ndarray) -> np.ndarray:
         """The unloaded handle's reading [N; N·m] in S at orientation ``R_W_S``."""
-        return np.array(self._gravity_S(R_W_S.tolist()))
+        force_S, torque_S = self._gravity_S(R_W_S.tolist())
+        return np.array(force_S + torque_S)
 
-    def _gravity_S(self, R_W_S: Rows3) -> tuple[float, ...]:
-        """``[R_W_Sᵀ·weight_W ; c_S × R_W_Sᵀ·weight_W]`` on plain floats."""
+    def _gravity_S(self, R_W_S: Rows3) -> tuple[Vec3, Vec3]:
+        """Force ``R_W_Sᵀ·weight_W`` and its moment ``c_S × force`` on plain floats."""
         force_S = _rotate_back(R_W_S, self._weight_W)
-        return force_S + _cross(self._com_S, force_S)
+        return force_S, _cross(self._com_S, force_S)
 
     def set_bias(self, readings_S: Sequence[np.ndarray] | np.ndarray, R_W_S: np.ndarray) -> None:
         """Tare from ≥ ``bias_samples`` raw ``wrench_S`` (6,) taken at rest, handle unloaded.
@@ -120,8 +150,9 @@ class WrenchProcessor:
         peak_S = np.abs(samples_S).max(axis=0)
         if not (peak_S <= self._range_S).all():
             self._raise_out_of_range(peak_S)
-        self._bias_S = tuple((samples_S.mean(axis=0) - self.gravity_S(R_W_S)).tolist())
-        self._filtered_W = (0.0,) * 6
+        bias_S = (samples_S.mean(axis=0) - self.gravity_S(R_W_S)).tolist()
+        self._bias_S = tuple(bias_S[:3]), tuple(bias_S[3:])
+        self._filtered_W = (_ZERO3, _ZERO3)
         self._output_W = np.zeros(6)
 
     def update(self, reading: WrenchReading, R_W_S: np.ndarray) -> np.ndarray:
@@ -133,26 +164,25 @@ class WrenchProcessor:
             self.rejected += 1
             return self._output_W.copy()
         raw = raw_S.tolist()
-        in_range = all(abs(x) <= limit for x, limit in zip(raw, self._range_S, strict=True))
-        if not in_range:  # NaN fails the comparison too
+        if not all(map(operator.le, map(abs, raw), self._range_S)):  # NaN fails it too
             if not all(map(math.isfinite, raw)):
                 self.rejected += 1
                 return self._output_W.copy()
             self._raise_out_of_range(raw_S)
         R = R_W_S.tolist()
-        # the hand alone, in S: w = wrench_S − bias_S − gravity_S(R_W_S)
-        hand_S = [x - b - g for x, b, g in zip(raw, self._bias_S, self._gravity_S(R), strict=True)]
-        force_S = hand_S[:3]
-        shift_S = _cross(self._p_S, force_S)
-        torque_S = [x - m for x, m in zip(hand_S[3:], shift_S, strict=True)]  # τ − p_S × f
-        wrench_W = _rotate(R, force_S) + _rotate(R, torque_S)
-        alpha = self._alpha
-        self._filtered_W = filtered = tuple(
-            y + alpha * (x - y) for x, y in zip(wrench_W, self._filtered_W, strict=True)
-        )
+        bias_force_S, bias_torque_S = self._bias_S
+        weight_S, weight_torque_S = self._gravity_S(R)
+        # the hand alone: w = wrench_S − bias_S − gravity_S(R_W_S), then τ_h = τ − p_S × f
+        force_S = _sub(_sub(raw[:3], bias_force_S), weight_S)
+        torque_S = _sub(_sub(raw[3:], bias_torque_S), weight_torque_S)
+        torque_S = _sub(torque_S, _cross(self._p_S, force_S))
+        force_W, torque_W = self._filtered_W
+        force_W = _low_pass(force_W, _rotate(R, force_S), self._alpha)
+        torque_W = _low_pass(torque_W, _rotate(R, torque_S), self._alpha)
+        self._filtered_W = force_W, torque_W
         self._output_W = np.array(
-            _deadband(filtered[:3], self._section.deadband_force)
-            + _deadband(filtered[3:], self._section.deadband_torque)
+            _deadband3(force_W, self._section.deadband_force)
+            + _deadband3(torque_W, self._section.deadband_torque)
         )
         self.last_good_t = reading.t
         return self._output_W.copy()
