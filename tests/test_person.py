@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import replace
 
@@ -278,8 +279,11 @@ def test_step_rules() -> None:
     b = Behaviour(LIM, 700.0, 0.0, BehaviourParams(), DZ.copy())
     (cmd,) = _feed(b, [(0.002, 0.181, 0.0)])  # CoM beyond the forward LoS
     assert b.events[-1].name == "step" and not cmd.feet_bound
-    b = Behaviour(LIM, 700.0, 0.0, BehaviourParams(), DZ.copy())
+    lim = dataclasses.replace(LIM, omega0_rad_s=3.2)  # √(g/h) for h ≈ 0.96 m
+    b = Behaviour(lim, 700.0, 0.0, BehaviourParams(), DZ.copy())
     b.update(BodyView(0.002, 0.0, 0.01, -0.0595))  # CoP at the heel, CoM moving forward
     assert b.outcome is None
-    b.update(BodyView(0.004, 0.0, -0.01, -0.0595))  # CoP at the heel, still falling back
+    b.update(BodyView(0.004, 0.0, -0.01, -0.0595))  # CoP at the heel, XCoM -3 mm: caught
+    assert b.outcome is None
+    b.update(BodyView(0.006, -0.04, -0.1, -0.0595))  # XCoM -7.1 cm, behind the heel
     assert b.outcome == "stepped"

@@ -7,8 +7,11 @@ With the measured q and the handle pose ``x = (p, R) = T_W_handle(q)`` (world fr
 - frame-task target one tick ahead: ``p_t = p + dt·v``, ``R_t = exp(dt·ω) R``; a soft task
   (ik.ee_position_weight / ik.ee_orientation_weight) — the QP removes its error in one step, so
   the pose error decays by ``(1 − k·dt)`` per tick and ``ẋ_d`` is fed forward;
-- soft joints task on the 6 arm joints toward ik.preferred_arm_q (ik.posture_weight): the base,
-  left out of it, absorbs large motions; regularisation ik.regularization;
+- soft joints task on the 6 arm joints toward ik.preferred_arm_q (ik.posture_weight), its
+  target one tick ahead ``q_arm + dt·k_q·(q_pref − q_arm)`` (k_q = ik.posture_gain [1/s]): the
+  arm drifts back to its preferred posture at that rate while the base, left out of the task,
+  absorbs large motions (a target of q_pref itself would ask for the whole error in one tick and
+  fight the handle task at the velocity limits); regularisation ik.regularization;
 - constraints ``q_min ≤ q + Δq ≤ q_max``, ``|Δq| ≤ dt·qd_max`` (arm: URDF × joint_speed_scale;
   base: the profile's base_speed / base_yaw_rate, at most the URDF's) and the base's planar speed
   inside a polygon inscribed in the circle of radius base_speed;
@@ -73,9 +76,11 @@ class WholeBody:
         )
         self._position_task = frame_task.position()
         self._orientation_task = frame_task.orientation()
-        posture = solver.add_joints_task()
-        posture.set_joints(dict(zip(ARM_JOINTS, self._ik.preferred_arm_q, strict=True)))
-        posture.configure("posture", "soft", self._ik.posture_weight)
+        self._posture = solver.add_joints_task()
+        self._posture.set_joints(dict(zip(ARM_JOINTS, self._ik.preferred_arm_q, strict=True)))
+        self._posture.configure("posture", "soft", self._ik.posture_weight)
+        self._arm_q_pref = np.array(self._ik.preferred_arm_q)
+        self._posture_step = self.dt * self._ik.posture_gain
         if self._ik.regularization > 0:
             solver.add_regularization_task(self._ik.regularization)
         self._base_normals, self._base_c = self._base_speed_polygon()
@@ -150,6 +155,10 @@ class WholeBody:
             step *= self._hand_speed / math.sqrt(speed_sq)
         self._position_task.target_world = p + step * v
         self._orientation_task.R_world_frame = pin.exp3(step * w).dot(R)
+        arm_q = self._q_in[3:]
+        posture_q = arm_q + self._posture_step * (self._arm_q_pref - arm_q)
+        for name, value in zip(ARM_JOINTS, posture_q.tolist(), strict=True):
+            self._posture.set_joint(name, value)
         self._base_speed_constraint.b = self._base_normals.dot(self._q_in[:2]) + self._base_c
         try:
             dq = self._solver.solve(False)

@@ -52,6 +52,7 @@ class Limits:
     los_bwd_x_m: float  # limits of stability: CoM projection beyond → step
     los_fwd_x_m: float
     quiet_x_m: float  # CoM projection in quiet stance
+    omega0_rad_s: float = math.inf  # √(g/h) of the body: XCoM ξ = x + v/ω0 (Hof 2005)
 
 
 @dataclass(frozen=True)
@@ -191,12 +192,13 @@ class Behaviour:
     # -- rules ------------------------------------------------------------------------------
 
     def _must_step(self, v: BodyView) -> bool:
-        """CoM projection past a limit of stability, or the true CoP at the heel (toe) while
-        the CoM still moves backward (forward): the foot cannot stop the fall."""
+        """CoM projection past a limit of stability, or the true CoP at the heel (toe) with the
+        extrapolated CoM ξ = x + v/ω0 beyond it: the foot cannot stop the fall (Hof 2005)."""
         lim, tol = self.limits, self.params.edge_tolerance_m
         beyond_los = not lim.los_bwd_x_m <= v.com_x_m <= lim.los_fwd_x_m
-        at_heel = v.cop_x_m <= lim.heel_x_m + tol and v.com_vel_x_m_s < 0.0
-        at_toe = v.cop_x_m >= lim.toe_x_m - tol and v.com_vel_x_m_s > 0.0
+        xcom = v.com_x_m + v.com_vel_x_m_s / lim.omega0_rad_s
+        at_heel = v.cop_x_m <= lim.heel_x_m + tol and xcom < lim.heel_x_m
+        at_toe = v.cop_x_m >= lim.toe_x_m - tol and xcom > lim.toe_x_m
         return beyond_los or at_heel or at_toe
 
     def _enter(self, state: str, t: float) -> None:

@@ -85,10 +85,11 @@ class ArmParams:
 
     shoulder_rad: float = -0.2  # slight extension: the elbow a little behind the shoulder
     elbow_rad: float = 1.6  # flexion
-    shoulder_stiffness_Nm_rad: float = 150.0
-    shoulder_damping_Nms_rad: float = 10.0
-    elbow_stiffness_Nm_rad: float = 100.0
-    elbow_damping_Nms_rad: float = 5.0
+    # co-contracted while holding a support: endpoint stiffness ≈ 1.5 kN/m at the hand
+    shoulder_stiffness_Nm_rad: float = 500.0
+    shoulder_damping_Nms_rad: float = 25.0
+    elbow_stiffness_Nm_rad: float = 300.0
+    elbow_damping_Nms_rad: float = 12.0
 
 
 @dataclass(frozen=True)
@@ -109,8 +110,9 @@ class PersonParams:
     sway_corr_s: float = 0.5  # correlation time of that noise [s]
     behaviour: BehaviourParams = field(default_factory=BehaviourParams)
 
-    def limits(self, subject: SubjectProfile) -> Limits:
-        """The person's limits in F [m] for this subject's feet."""
+    def limits(self, subject: SubjectProfile, com_height_m: float = math.inf) -> Limits:
+        """The person's limits in F [m] for this subject's feet (and ω0 = √(g/h) of a body
+        whose CoM is ``com_height_m`` above the ankle)."""
         heel = -subject.heel_offset_frac * subject.foot_length
         toe = heel + subject.foot_length
         return Limits(
@@ -121,6 +123,7 @@ class PersonParams:
             los_bwd_x_m=self.los_bwd_frac * heel,
             los_fwd_x_m=self.los_fwd_frac * toe,
             quiet_x_m=self.quiet_com_x_m,
+            omega0_rad_s=math.sqrt(G / com_height_m),
         )
 
 
@@ -164,7 +167,7 @@ class Person:
         self._get_joint_states = client.getJointStates
         self._set_motors = client.setJointMotorControlArray
         self.body = b = sagittal_body(subject.mass, subject.height, subject.sex)
-        self.limits = params.limits(subject)
+        self.limits = params.limits(subject, pendulum(b, params.arm)[2])
         self._m1, self._m2 = b.upper_arm_mass_kg, b.forearm_mass_kg
         self._ma = b.mass_above_ankle_kg
         self.weight_N = self._ma * G
