@@ -55,7 +55,7 @@ class HwaSection(_Section):
 
 class StrategySection(_Section):
     k_p1: Positive = 1500.0  # N/m, FSA and MBA spring along p1
-    stiffness_ramp_s: Annotated[float, Field(gt=0, le=5)] = 0.2  # s, ramp of K in and out
+    stiffness_ramp_s: Annotated[float, Field(gt=0, le=5)] = 0.5  # s, ramp of K in and out
     hwa: HwaSection = HwaSection()
 
 

@@ -254,14 +254,15 @@ def test_mba_force_fades_as_the_cop_returns() -> None:
 def test_stiffness_never_jumps_and_reference_freezes_during_ramp_out() -> None:
     run = fsa_run()
     hand = lambda i: pose(T0[:3, 3] + [0.0005 * i, 0.0002 * i, -0.0001 * i])  # noqa: E731
-    out = [run.tick(balance(DzState.OUTSIDE, (0.12, 0.0), FRONT), hand(i)) for i in range(200)]
-    back = [run.tick(balance(DzState.STABLE), hand(200 - i)) for i in range(200)]
+    n = round(RAMP_S / DT) + 50  # ticks: the whole ramp and some more
+    out = [run.tick(balance(DzState.OUTSIDE, (0.12, 0.0), FRONT), hand(i)) for i in range(n)]
+    back = [run.tick(balance(DzState.STABLE), hand(n - i)) for i in range(n)]
     k = np.array([s.k_p[0] for s in out + back])
     d = np.array([s.d_p[0] for s in out + back])
     bound = 1.5 * K_P1 * DT / RAMP_S
     assert np.max(np.abs(np.diff(k))) <= bound + 1e-9
     assert np.max(np.abs(np.diff(d))) <= bound * (2 * np.sqrt(K_P1 * M_P1) - d[0]) / K_P1 + 1e-9
-    assert k[0] < bound and k[199] == K_P1 and k[-1] == 0.0
+    assert k[0] < bound and k[n - 1] == K_P1 and k[-1] == 0.0
     releasing = [s for s in back if s.k_p[0] > 0.0]
     assert len(releasing) >= RAMP_S / DT - 2
     for s in releasing:

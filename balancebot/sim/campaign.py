@@ -35,7 +35,7 @@ SIM_COLUMNS = ("true_cop_x", "lean_rad", "person")
 #: fraction of the support polygon's (our choice; lateral balance is not modelled).
 LATERAL_DZ_FRAC = 0.5
 TRIAL_TIMEOUT_S = 40.0  # s of simulated time; a trial that has not ended by then is cut
-SETTLE_S = 0.5  # s recorded after a trial ends (re-entry or step)
+SETTLE_S = 1.0  # s recorded after a trial's outcome (re-entry or step)
 
 
 @dataclass(frozen=True)
@@ -116,8 +116,8 @@ class TrialDriver:
             self.plant.behaviour.start_trial(direction, self.plant.t)
 
     def done(self) -> bool:
-        b = self.plant.behaviour
-        if self._ended_at is None and b.outcome is not None and b.state == "rest":
+        """The trial's outcome (re-entry or step) is SETTLE_S old: the log has what it needs."""
+        if self._ended_at is None and self.plant.behaviour.outcome is not None:
             self._ended_at = self.plant.t
         return self._ended_at is not None and self.plant.t - self._ended_at >= SETTLE_S
 

@@ -1,0 +1,342 @@
+"""Fault injection in the simulation (DESIGN §6): every fault through the real loop and plant.
+
+One calibrated virtual subject, one forward trial per cell, the cells run once for the module
+on two processes; the wrappers themselves are tested on a fake plant.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+from hypothesis import given
+from hypothesis import strategies as st
+
+from balancebot.analysis.runlog import read_run_log
+from balancebot.errors import UsageError
+from balancebot.faults_cli import faults, render_markdown
+from balancebot.interfaces import HumanSample
+from balancebot.profiles import load_robot
+from balancebot.sim.faults import (
+    ASSIST_DELAY_S,
+    EVENT_PREFIX,
+    FAULTS,
+    CellResult,
+    Injection,
+    LaggingMocap,
+    RestartingMocap,
+    Window,
+    first_subject,
+    parse_faults,
+    run_cells,
+)
+
+ROBOT = load_robot()
+DT = ROBOT.control.dt
+STALE_S = ROBOT.safety.mocap_stale_s
+CELLS = [
+    ("none", "mba"),
+    ("mocap_dropout_short_assist", "mba"),
+    ("mocap_dropout_long_assist", "mba"),
+    ("mocap_dropout_long_assist", "fsa"),
+    ("mocap_dropout_long_quiet", "mba"),
+    ("mocap_latency", "mba"),
+    ("mocap_restart", "mba"),
+    ("ft_dropout", "mba"),
+    ("ft_spike", "mba"),
+    ("ft_nan", "mba"),
+    ("ft_stuck", "mba"),
+    ("robot_command_failure", "mba"),
+    ("joint_near_limit", "mba"),
+    ("ctrl_c", "mba"),
+]
+
+
+@pytest.fixture(scope="module")
+def cells(tmp_path_factory) -> dict[tuple[str, str], CellResult]:
+    person, subject = first_subject(ROBOT, seed=0)
+    logs = tmp_path_factory.mktemp("faults")
+    results = run_cells(ROBOT, person, subject, CELLS, logs, seed=0, workers=2)
+    return {(r.fault, r.strategy): r for r in results}
+
+
+def log_of(cell: CellResult):
+    return read_run_log(cell.log)
+
+
+def events(log, name: str) -> np.ndarray:
+    """Log times of the rows whose fault column names ``name``."""
+    return log["t"][[name in f.split(";") for f in log["fault"]]]
+
+
+def exit_t(log) -> float:
+    return float(events(log, "exit")[0])
+
+
+def assert_no_fall(log) -> None:
+    assert len(events(log, "step")) == 0
+
+
+# -- the cells -----------------------------------------------------------------------------
+
+
+def test_baseline_recovers_with_a_complete_log(cells):
+    cell = cells["none", "mba"]
+    log = log_of(cell)
+    assert cell.outcome == "recovered"
+    assert cell.reason == "done"
+    assert cell.rows_lost == 0
+    assert not any(EVENT_PREFIX in f for f in log["fault"])
+    assert set(log["mode"][log["t"] < log["t"][-1] - 0.5]) == {"run"}
+
+
+def test_a_short_mocap_dropout_is_ridden_through(cells):
+    cell = cells["mocap_dropout_short_assist", "mba"]
+    log = log_of(cell)
+    onset = events(log, EVENT_PREFIX + cell.fault)
+    end = events(log, f"{EVENT_PREFIX}{cell.fault}:end")
+    assert onset[0] == pytest.approx(exit_t(log) + ASSIST_DELAY_S, abs=2 * DT)
+    assert end[0] - onset[0] == pytest.approx(0.05, abs=2 * DT)  # the event has its time
+    assert cell.hold_s == 0.0  # shorter than mocap_stale_s: no hold
+    assert cell.outcome == "recovered"
+
+
+@pytest.mark.parametrize("strategy", ["mba", "fsa"])
+def test_a_long_mocap_dropout_while_assisting_holds_and_the_person_does_not_fall(cells, strategy):
+    cell = cells["mocap_dropout_long_assist", strategy]
+    log = log_of(cell)
+    t0 = events(log, EVENT_PREFIX + cell.fault)[0]
+    silent = (log["t"] > t0 + STALE_S + 2 * DT) & (log["t"] < t0 + 1.0)
+    assert set(log["mode"][silent]) == {"hold"}
+    assert not log["fresh"][silent].any()
+    assert_no_fall(log)
+    assert cell.outcome == "held"
+    assert cell.reason == "done"  # a hold is not a stop
+    assert cell.rows_lost == 0
+
+
+def test_a_long_mocap_dropout_in_quiet_stance_holds_then_runs(cells):
+    cell = cells["mocap_dropout_long_quiet", "mba"]
+    log = log_of(cell)
+    t0 = events(log, EVENT_PREFIX + cell.fault)[0]
+    assert t0 < exit_t(log)
+    silent = (log["t"] > t0 + STALE_S + 2 * DT) & (log["t"] < t0 + 1.0)
+    assert set(log["mode"][silent]) == {"hold"}
+    after = (log["t"] > t0 + 1.0 + 2 * DT) & (log["t"] < exit_t(log))
+    assert set(log["mode"][after]) == {"run"}
+    assert cell.outcome == "held"
+
+
+def test_mocap_latency_and_jitter_do_not_stop_or_fell_the_person(cells):
+    cell = cells["mocap_latency", "mba"]
+    log = log_of(cell)
+    assert len(events(log, EVENT_PREFIX + cell.fault)) == 1
+    assert cell.reason == "done"
+    assert cell.outcome in ("recovered", "held")
+    assert_no_fall(log)
+
+
+def test_a_mocap_stream_restart_is_held_then_followed_again(cells):
+    cell = cells["mocap_restart", "mba"]
+    log = log_of(cell)
+    t0 = events(log, EVENT_PREFIX + cell.fault)[0]
+    t1 = events(log, f"{EVENT_PREFIX}{cell.fault}:end")[0]
+    assert set(log["mode"][(log["t"] > t0 + STALE_S + 2 * DT) & (log["t"] < t1)]) == {"hold"}
+    assert log["fresh"][(log["t"] > t1 + 2 * DT) & (log["t"] < t1 + 0.2)].all()  # counter 0 ok
+    assert_no_fall(log)
+    assert cell.outcome == "held"
+
+
+@pytest.mark.parametrize(
+    ("fault", "reason"),
+    [("ft_dropout", "ft_stale"), ("ft_spike", "ft_fault"), ("ft_nan", "ft_stale")],
+)
+def test_ft_faults_stop_the_robot_with_a_controlled_deceleration(cells, fault, reason):
+    cell = cells[fault, "mba"]
+    log = log_of(cell)
+    t0 = events(log, EVENT_PREFIX + fault)[0]
+    assert cell.reason.startswith(reason)
+    assert cell.outcome == "stopped"
+    assert cell.controlled_stop  # ramped to rest, never faster than the acceleration limits
+    assert log["mode"][-1] == "stop"
+    assert set(log["mode"][log["t"] < t0]) == {"run"}
+    detected = log["t"][[f.startswith(reason) for f in log["fault"]]]
+    assert t0 <= detected[0] <= t0 + ROBOT.safety.ft_stale_s + 2 * DT  # the loop's own record
+    assert log["t"][-1] <= t0 + ROBOT.safety.ft_stale_s + 1.0
+    assert cell.rows_lost == 0
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="loop.py cannot tell a stuck F/T reading from a steady one: no repeat detector",
+)
+def test_a_stuck_ft_reading_stops_the_robot(cells):
+    cell = cells["ft_stuck", "mba"]
+    assert cell.outcome == "stopped"
+    assert cell.controlled_stop
+
+
+def test_a_robot_command_failure_ends_the_loop_without_escaping(cells):
+    cell = cells["robot_command_failure", "mba"]
+    meta = json.loads(Path(cell.log).with_suffix(".meta.json").read_text())
+    assert cell.outcome == "stopped"
+    assert cell.stop_calls >= 1  # robot.stop() called on the way out
+    assert meta["status"] == "finished"
+    assert meta["summary"]["faults"]
+    assert cell.rows_lost <= 1  # only the tick whose command failed
+    assert Path(cell.log).read_bytes().endswith(b"\n")
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="run_loop breaks on a DriverError without logging the tick or setting the reason",
+)
+def test_a_robot_command_failure_is_recorded_in_the_log(cells):
+    cell = cells["robot_command_failure", "mba"]
+    log = log_of(cell)
+    assert log["fault"][-1].startswith("driver")
+    assert cell.reason.startswith("driver")
+
+
+def test_a_joint_started_near_its_limit_never_passes_it(cells):
+    cell = cells["joint_near_limit", "mba"]
+    log = log_of(cell)
+    assert 0.0 <= cell.joint_margin_min_rad <= 0.051  # it starts 0.05 rad inside
+    assert not any(f.startswith("ik") for f in log["fault"])
+    assert cell.outcome == "recovered"
+
+
+def test_ctrl_c_stops_under_control_and_the_log_is_complete(cells):
+    cell = cells["ctrl_c", "mba"]
+    log = log_of(cell)
+    t0 = events(log, EVENT_PREFIX + cell.fault)[0]
+    assert cell.reason == "interrupted"
+    assert cell.outcome == "stopped"
+    assert cell.controlled_stop
+    assert log["mode"][-1] == "stop"
+    assert log["t"][-1] - t0 <= 1.0
+    assert cell.rows_lost == 0
+
+
+# -- the wrappers on a fake plant ----------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class _Event:
+    name: str
+    t: float
+
+
+@dataclass
+class FakePlant:
+    t: float = 0.0
+    events: list[_Event] = field(default_factory=list)
+
+
+class ListMocap:
+    """One sample per call, counters from 0, stamped with the plant's time."""
+
+    def __init__(self, plant: FakePlant):
+        self.plant, self.counter = plant, 0
+
+    def latest(self) -> HumanSample:
+        self.counter += 1
+        eye = np.eye(4)
+        return HumanSample(self.plant.t, self.counter - 1, np.zeros(3), eye, eye)
+
+
+def test_injection_waits_for_the_exit_event_and_logs_onset_and_end():
+    plant = FakePlant()
+    injection = Injection("x", plant, Window("exit", 0.1, 0.2))
+    seen = []
+    for k in range(250):
+        plant.t = k * DT
+        if k == 50:
+            plant.events.append(_Event("exit", plant.t))
+        seen.append((plant.t, injection.active(), injection.pop_events()))
+    active = [t for t, on, _ in seen if on]
+    assert active[0] == pytest.approx(0.2) and active[-1] == pytest.approx(0.4 - DT)
+    logged = {text: t for t, _, text in seen if text}
+    assert logged == {"inject:x": pytest.approx(0.2), "inject:x:end": pytest.approx(0.4)}
+
+
+@given(st.lists(st.floats(0.0, 0.2), min_size=5, max_size=60), st.integers(0, 2**31))
+def test_lagging_mocap_delivers_newer_samples_only_stamped_on_arrival(waits, seed):
+    plant = FakePlant()
+    mocap = LaggingMocap(ListMocap(plant), Injection("lag", plant, Window("start", 0.0)),
+                         0.06, 0.03, seed)  # fmt: skip
+    last = -1
+    for wait in waits:
+        plant.t += wait
+        sample = mocap.latest()
+        if sample is not None:
+            assert sample.counter > last
+            assert sample.t == plant.t
+            last = sample.counter
+
+
+def test_restarting_mocap_is_silent_then_counts_from_zero():
+    plant = FakePlant()
+    mocap = RestartingMocap(ListMocap(plant), Injection("r", plant, Window("start", 0.01, 0.02)))
+    counters = []
+    for k in range(40):
+        plant.t = k * 0.001
+        sample = mocap.latest()
+        counters.append(None if sample is None else sample.counter)
+    assert counters[:10] == list(range(10))
+    assert counters[10:30] == [None] * 20
+    assert counters[30:] == list(range(10))
+
+
+# -- names and the command -----------------------------------------------------------------
+
+
+def test_fault_names_are_checked():
+    assert parse_faults(None) == tuple(FAULTS)
+    assert parse_faults("ft_nan, ctrl_c") == ("ft_nan", "ctrl_c")
+    with pytest.raises(UsageError, match="unknown fault 'bogus'.*ft_nan"):
+        parse_faults("ft_nan,bogus")
+
+
+@pytest.mark.parametrize(
+    ("args", "complaint"),
+    [
+        (["--faults", "bogus"], "unknown fault"),
+        (["--strategies", "fsa,bogus"], "unknown strategy"),
+        (["--workers", "0"], "--workers"),
+    ],
+)
+def test_the_faults_command_refuses_bad_arguments(tmp_path, args, complaint):
+    with pytest.raises(UsageError, match=complaint):
+        faults.main([*args, "--out", str(tmp_path)], standalone_mode=False)
+    assert not (tmp_path / "faults.json").exists()
+
+
+def test_the_matrix_renders_one_markdown_row_per_cell(cells):
+    text = render_markdown(list(cells.values()))
+    rows = [line for line in text.splitlines() if line.startswith("| ")]
+    assert len(rows) == 1 + len(cells)
+    assert all(row.count("|") == rows[0].count("|") for row in rows)
+    assert "| ft_stuck | mba | stopped | **recovered** |" in text  # a departure from §6
+    assert "| none | mba | recovered | recovered |" in text
+    peak = cells["none", "mba"].peak_force_pct_bw
+    assert math.isfinite(peak) and 0.0 < peak < 50.0
+
+
+def test_the_faults_command_writes_the_matrix(tmp_path):
+    result = CliRunner().invoke(
+        faults,
+        ["--faults", "none", "--strategies", "mba", "--workers", "1", "--out", str(tmp_path)],
+    )
+    assert result.exit_code == 0, result.output
+    assert "Fault matrix" in result.output
+    report = json.loads((tmp_path / "faults.json").read_text())
+    (cell,) = report["cells"]
+    assert (cell["fault"], cell["strategy"], cell["outcome"]) == ("none", "mba", "recovered")
+    assert Path(cell["log"]).parent == tmp_path / "logs"
+    assert "| none | mba | recovered | recovered |" in (tmp_path / "faults.md").read_text()
