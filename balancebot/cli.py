@@ -169,7 +169,14 @@ def sim(
     show_default=True,
     help="Subject profile with a calibrated [dz].",
 )
-@click.option("--duration", "duration_s", default=60.0, show_default=True, help="Seconds.")
+@click.option(
+    "--duration",
+    "duration_s",
+    type=click.FloatRange(min=0.0, min_open=True),
+    default=60.0,
+    show_default=True,
+    help="Seconds.",
+)
 @click.option(
     "--out",
     "out_dir",

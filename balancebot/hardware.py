@@ -68,20 +68,26 @@ def handle_weight_S(q: np.ndarray, wrench: WrenchSection) -> np.ndarray:
     return np.concatenate([force_S, np.cross(wrench.handle_com_S, force_S)])
 
 
+#: White noise of the emulated sensor [N ×3, N·m ×3]: a live sensor's counts change every
+#: sample, and the loop takes bit-identical repeats for a frozen sensor.
+EMULATED_FT_NOISE = (0.05, 0.05, 0.05, 0.002, 0.002, 0.002)
+
+
 class _HandleWeight:
-    """The emulated sensor's wrench: :func:`handle_weight_S` at the stand-in's pose, recomputed
-    only when the pose changed (the emulator asks faster than the loop moves)."""
+    """The emulated sensor's wrench: :func:`handle_weight_S` at the stand-in's pose (recomputed
+    only when the pose changed: the emulator asks faster than the loop moves) plus noise."""
 
     def __init__(self, stand_in: KinematicRobot, wrench: WrenchSection):
         self._stand_in, self._wrench = stand_in, wrench
         self._q: np.ndarray | None = None
         self._wrench_S = np.zeros(6)
+        self._rng = np.random.default_rng(0)
 
     def __call__(self, _t: float) -> np.ndarray:
         q = self._stand_in.q  # replaced, never mutated, by each command: identity = same pose
         if q is not self._q:
             self._q, self._wrench_S = q, handle_weight_S(q, self._wrench)
-        return self._wrench_S
+        return self._wrench_S + self._rng.normal(0.0, EMULATED_FT_NOISE)
 
 
 @contextmanager

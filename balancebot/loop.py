@@ -83,6 +83,7 @@ class ControlTick:
         self._wrench_W = np.zeros(6)
         self._last_reading_t = -math.inf
         self._hold: Setpoint | None = None
+        self._stuck_key, self._stuck_since = b"", 0.0
         self._p_W_handle_prev: np.ndarray | None = None
 
     def start(self, state: RobotState, rest_readings: list[WrenchReading], t: float) -> None:
@@ -96,6 +97,16 @@ class ControlTick:
         self.safety.reset()
         self._hold = None
         self._p_W_handle_prev = T_W_handle[:3, 3].copy()
+
+    def _stuck_check(self, reading: WrenchReading, t: float) -> str:
+        """``"ft_stuck"`` once new readings have repeated one bit-identical wrench for longer
+        than safety.ft_stuck_s: a live sensor's noise changes its counts every sample, so only
+        a frozen sensor (or its driver) repeats them (out-of-range values are caught earlier)."""
+        key = reading.wrench_S.tobytes()
+        if key != self._stuck_key:
+            self._stuck_key, self._stuck_since = key, t
+            return ""
+        return "ft_stuck" if t - self._stuck_since > self.robot.safety.ft_stuck_s else ""
 
     def begin_stop(self) -> None:
         self.safety.begin_stop()
@@ -124,6 +135,7 @@ class ControlTick:
                 fault = f"ft_fault: {err}"
             if self.wrench.last_good_t == reading.t:
                 self._last_reading_t = t
+            fault = fault or self._stuck_check(reading, t)
         if not fault and t - self._last_reading_t > self.robot.safety.ft_stale_s:
             fault = "ft_stale"
         if fault and not self.safety.stopping:
@@ -242,8 +254,10 @@ def run_loop(
                 _note(summary, "interrupted")
                 tick.begin_stop()
                 continue
-            except (DriverError, BalancebotError) as err:
-                _note(summary, f"driver: {err}")
+            except BalancebotError as err:  # a driver failed: the drivers' own stop follows
+                summary.reason = f"driver: {err}"
+                _note(summary, "driver")
+                log.write({"t": t, "mode": "stop", "fault": summary.reason})
                 break
             if sample is not None and sample.elbow_rad is not None:
                 elbow_rad = sample.elbow_rad

@@ -12,7 +12,14 @@ from typing import Annotated, Literal
 
 import numpy as np
 import tomli_w
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    ValidationError,
+    field_validator,
+    model_validator,
+)
 
 from balancebot.errors import ProfileError
 
@@ -107,6 +114,7 @@ class IkSection(_Section):
 class SafetySection(_Section):
     mocap_stale_s: Positive = 0.1
     ft_stale_s: Positive = 0.02
+    ft_stuck_s: Positive = 0.25  # s of bit-identical F/T readings = a frozen sensor
     force_cap_body_weight: Annotated[float, Field(gt=0, le=2)] = 0.5  # × m g of the subject
     stop_time_s: Positive = 0.3  # s, shortest controlled deceleration (longer if limits need it)
     hold_stiffness: Positive = 2000.0  # N/m, isotropic spring that holds the handle (mocap stale)
@@ -189,6 +197,23 @@ class SubjectProfile(_Section):
     stance_width: Annotated[float, Field(gt=0.0, lt=0.8)] = 0.20  # m, ankle to ankle
     heel_offset_frac: Annotated[float, Field(gt=0.05, lt=0.5)] = 0.23  # ankle→heel / foot length
     dz: DzSection | None = None
+
+    @model_validator(mode="after")
+    def _dz_inside_support(self) -> SubjectProfile:
+        """The DZ must lie inside the support polygon of this subject's feet (parallel feet
+        ``stance_width`` apart), within 1 mm."""
+        if self.dz is not None:
+            from balancebot.balance.feet import nominal_support_F
+            from balancebot.balance.geometry import signed_distance
+
+            support_F = nominal_support_F(self)
+            worst = max(signed_distance(support_F, p) for p in self.dz.polygon_F)
+            if worst > 1e-3:
+                raise ValueError(
+                    f"the deadband zone reaches {100 * worst:.1f} cm outside the support "
+                    "polygon of the feet (foot_length, foot_width, stance_width)"
+                )
+        return self
 
 
 def _load(path: Path, model: type[BaseModel]) -> BaseModel:

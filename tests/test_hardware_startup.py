@@ -23,6 +23,7 @@ from balancebot.errors import DriverError
 from balancebot.hardware import (
     ARM_Q_TOLERANCE_RAD,
     DRY_RUN_HANDLE_XY_W,
+    EMULATED_FT_NOISE,
     Q_MAX,
     Q_MIN,
     handle_weight_S,
@@ -301,7 +302,9 @@ def test_ur_flange_roles_pass_the_checks_and_stop_the_robot_on_exit(fake_drivers
 
 def test_hardware_run_path_end_to_end_with_fake_robot_interfaces(fake_drivers, tmp_path):
     rtde, ros = fake_drivers
-    with NetFTEmulator(LOOPBACK, 0, rate_hz=1000.0) as ft:
+    rng = np.random.default_rng(0)
+    live_noise = lambda _t: rng.normal(0.0, EMULATED_FT_NOISE)  # noqa: E731 — a live sensor
+    with NetFTEmulator(LOOPBACK, 0, rate_hz=1000.0, wrench=live_noise) as ft:
         robot = loopback_profile("netft", netft_port=ft.address[1])
         robot_path = tmp_path / "robot.toml"
         robot_path.write_text(tomli_w.dumps(robot.model_dump()), encoding="utf-8")

@@ -93,6 +93,7 @@ class FakeWrench:
         self.silent_after = False
         self.force_after_W: np.ndarray | None = None
         self.counter = 0
+        self.rng = np.random.default_rng(0)
 
     def latest(self) -> WrenchReading | None:
         t = self.clock.now()
@@ -109,7 +110,8 @@ class FakeWrench:
         R_W_S = (T_W_base(q[:3]) @ T_B_ft_sensor(q[3:]))[:3, :3]
         f_S = R_W_S.T @ force_W
         human_S = np.concatenate([f_S, np.cross(T_S_HANDLE[:3, 3], f_S)])
-        wrench_S = handle_weight_S(q, ROBOT.wrench) + human_S
+        noise_S = self.rng.normal(0.0, [0.05] * 3 + [0.002] * 3)  # a live sensor's noise
+        wrench_S = handle_weight_S(q, ROBOT.wrench) + human_S + noise_S
         return WrenchReading(t=t, counter=self.counter, wrench_S=wrench_S)
 
 

@@ -20,6 +20,7 @@ import click
 import numpy as np
 
 from balancebot.drivers import rdt
+from balancebot.errors import DriverError
 
 MAX_CATCH_UP = 10  # records of backlog sent at once before the schedule is reset
 WrenchFn = Callable[[float], np.ndarray]  # t [s] since run() began -> wrench_S (6,) N, N·m
@@ -44,7 +45,11 @@ class NetFTEmulator:
         records_per_packet: int = 4,
     ):
         self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self._sock.bind((host, port))
+        try:
+            self._sock.bind((host, port))
+        except OSError as err:
+            self._sock.close()
+            raise DriverError(f"cannot bind the Net F/T emulator to {host}:{port}: {err}") from None
         self._period_s = 1.0 / rate_hz
         self._scale = np.array([counts_per_force] * 3 + [counts_per_torque] * 3)
         self._wrench = wrench
