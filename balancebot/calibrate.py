@@ -28,10 +28,10 @@ from rich.text import Text
 
 from balancebot.balance.calibration import CalibrationRecorder, CalibrationResult, Excursions
 from balancebot.balance.geometry import area
+from balancebot.cli_options import robot_option
 from balancebot.drivers.xsens import XsensReceiver, XsensStats
 from balancebot.errors import DriverError, UsageError
 from balancebot.profiles import (
-    DEFAULT_ROBOT,
     PROFILES_DIR,
     DzSection,
     SubjectProfile,
@@ -240,10 +240,7 @@ def _subject_id(_ctx: click.Context, _param: click.Parameter, text: str) -> str:
     "--xsens", "xsens_endpoint", callback=_endpoint, metavar="HOST:PORT",
     help="Address to receive MVN on  [default: drivers.xsens of the robot profile].",
 )  # fmt: skip
-@click.option(
-    "--robot", "robot_path", type=click.Path(path_type=Path, dir_okay=False),
-    default=DEFAULT_ROBOT, show_default=True, help="Robot profile (for drivers.xsens).",
-)  # fmt: skip
+@robot_option
 @click.option(
     "--out", "out_path", type=click.Path(path_type=Path, dir_okay=False),
     help="Subject profile to write  [default: profiles/subjects/ID.toml].",

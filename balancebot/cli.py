@@ -14,20 +14,20 @@ import click
 
 from balancebot import __version__
 from balancebot.calibrate import calibrate
+from balancebot.cli_options import (
+    default_out,
+    out_option,
+    robot_option,
+    seed_option,
+    subject_option,
+    workers_option,
+)
 from balancebot.drivers.netft_emulator import emulate_netft
 from balancebot.drivers.xsens_emulator import emulate_xsens
 from balancebot.errors import BalancebotError
-from balancebot.profiles import DEFAULT_ROBOT, DEFAULT_SUBJECT, load_robot, load_subject
+from balancebot.faults_cli import faults
+from balancebot.profiles import load_robot, load_subject
 from balancebot.reporting import report, stats
-
-ROBOT_OPTION = click.option(
-    "--robot",
-    "robot_path",
-    type=click.Path(path_type=Path, dir_okay=False),
-    default=DEFAULT_ROBOT,
-    show_default=True,
-    help="Robot profile (TOML).",
-)
 
 
 @click.group()
@@ -37,15 +37,8 @@ def cli() -> None:
 
 
 @cli.command()
-@ROBOT_OPTION
-@click.option(
-    "--subject",
-    "subject_path",
-    type=click.Path(path_type=Path, dir_okay=False),
-    default=DEFAULT_SUBJECT,
-    show_default=True,
-    help="Subject profile used by the tick.",
-)
+@robot_option
+@subject_option
 @click.option("--strategy", default="mba", show_default=True, help="Strategy to time.")
 @click.option("--ticks", default=20000, show_default=True, help="Control ticks to time.")
 @click.option("--sim", "sim_bench", is_flag=True, help="Time the simulation (real-time factor).")
@@ -82,26 +75,14 @@ def bench(
         )
 
 
-def _timestamp() -> str:
-    from datetime import datetime
-
-    return datetime.now().strftime("%Y%m%d-%H%M%S")
-
-
 @cli.command()
-@ROBOT_OPTION
+@robot_option
 @click.option("--subjects", default=12, show_default=True, help="Virtual subjects.")
 @click.option("--trials", default=6, show_default=True, help="Trials per strategy session.")
 @click.option("--strategies", default="hwa,fsa,mba", show_default=True, help="Comma-separated.")
-@click.option("--seed", default=0, show_default=True, help="Seed of the whole campaign.")
-@click.option("--workers", default=2, show_default=True, help="Parallel processes.")
-@click.option(
-    "--out",
-    "out_dir",
-    type=click.Path(path_type=Path, file_okay=False),
-    default=None,
-    help="Output directory [default: runs/sim-<timestamp>].",
-)
+@seed_option
+@workers_option
+@out_option("sim")
 def sim(
     robot_path: Path,
     subjects: int,
@@ -126,7 +107,7 @@ def sim(
     robot = load_robot(robot_path)
     names = tuple(s.strip().lower() for s in strategies.split(",") if s.strip())
     config = CampaignConfig(subjects, trials, names, seed, workers)
-    out_dir = out_dir or Path("runs") / f"sim-{_timestamp()}"
+    out_dir = out_dir or default_out("sim")
     console = Console()
     console.print(
         f"balancebot sim: {subjects} subjects × {len(names)} strategies × {trials} trials "
@@ -154,21 +135,14 @@ def sim(
 
 
 @cli.command()
-@ROBOT_OPTION
+@robot_option
 @click.option(
     "--strategy",
     type=click.Choice(["transparent", "fsa", "mba", "hwa"]),
     required=True,
     help="Assistance strategy.",
 )
-@click.option(
-    "--subject",
-    "subject_path",
-    type=click.Path(path_type=Path, dir_okay=False),
-    default=DEFAULT_SUBJECT,
-    show_default=True,
-    help="Subject profile with a calibrated [dz].",
-)
+@subject_option
 @click.option(
     "--duration",
     "duration_s",
@@ -177,16 +151,10 @@ def sim(
     show_default=True,
     help="Seconds.",
 )
-@click.option(
-    "--out",
-    "out_dir",
-    type=click.Path(path_type=Path, file_okay=False),
-    default=None,
-    help="Run directory [default: runs/run-<timestamp>].",
-)
+@out_option("run")
 @click.option("--sim", "use_sim", is_flag=True, help="The simulated person and robot (PyBullet).")
 @click.option("--dry-run", is_flag=True, help="Emulated sensors and a kinematic robot.")
-@click.option("--seed", default=0, show_default=True, help="Seed of the simulation (--sim).")
+@seed_option
 def run(
     robot_path: Path,
     strategy: str,
@@ -200,7 +168,7 @@ def run(
     """Assist a person: the control loop on the robot, or with --sim on the simulated person."""
     if use_sim and dry_run:
         raise click.UsageError("choose one of --sim and --dry-run")
-    out_dir = out_dir or Path("runs") / f"run-{_timestamp()}"
+    out_dir = out_dir or default_out("run")
     robot, subject = load_robot(robot_path), load_subject(subject_path)
     if use_sim:
         from balancebot.sim.campaign import RepeatingTrials, run_trials, subject_meta
@@ -243,6 +211,7 @@ emulate.add_command(emulate_netft)
 cli.add_command(calibrate)
 cli.add_command(report)
 cli.add_command(stats)
+cli.add_command(faults)
 
 
 def main() -> None:

@@ -10,14 +10,20 @@ import math
 import time
 from collections.abc import Sequence
 from dataclasses import asdict
-from datetime import datetime
 from pathlib import Path
 
 import click
 from rich.console import Console
 from rich.table import Table
 
-from balancebot.profiles import DEFAULT_ROBOT, load_robot
+from balancebot.cli_options import (
+    default_out,
+    out_option,
+    robot_option,
+    seed_option,
+    workers_option,
+)
+from balancebot.profiles import load_robot
 from balancebot.recording import write_json_atomic
 from balancebot.sim.faults import (
     DEFAULT_STRATEGIES,
@@ -56,11 +62,16 @@ def matrix_rows(cells: Sequence[CellResult]) -> list[tuple[str, ...]]:
 def departures(cells: Sequence[CellResult]) -> list[bool]:
     """Per cell: the outcome is not the expected one. Where the person should simply come
     through (recovered, held), the strategy's own outcome without a fault also counts as
-    expected: a strategy that lets the person fall anyway is not the fault's doing."""
+    expected: a strategy that lets the person fall anyway is not the fault's doing (its
+    ``none`` row shows it)."""
     baseline = {c.strategy: c.outcome for c in cells if c.fault == "none"}
     return [
         c.outcome != c.expected
-        and not (c.expected in ("recovered", "held") and c.outcome == baseline.get(c.strategy))
+        and not (
+            c.fault != "none"
+            and c.expected in ("recovered", "held")
+            and c.outcome == baseline.get(c.strategy)
+        )
         for c in cells
     ]
 
@@ -91,14 +102,7 @@ def write_matrix(out_dir: Path, cells: Sequence[CellResult], config: dict) -> No
 
 
 @click.command("faults")
-@click.option(
-    "--robot",
-    "robot_path",
-    type=click.Path(path_type=Path, dir_okay=False),
-    default=DEFAULT_ROBOT,
-    show_default=True,
-    help="Robot profile (TOML).",
-)
+@robot_option
 @click.option(
     "--faults", "fault_names", default="all", show_default=True,
     help=f"Comma-separated, from: {', '.join(FAULTS)}.",
@@ -107,15 +111,9 @@ def write_matrix(out_dir: Path, cells: Sequence[CellResult], config: dict) -> No
     "--strategies", default=",".join(DEFAULT_STRATEGIES), show_default=True,
     help="Comma-separated.",
 )  # fmt: skip
-@click.option("--seed", default=0, show_default=True, help="Seed of the subject and the trials.")
-@click.option("--workers", default=2, show_default=True, help="Parallel processes.")
-@click.option(
-    "--out",
-    "out_dir",
-    type=click.Path(path_type=Path, file_okay=False),
-    default=None,
-    help="Output directory [default: runs/faults-<timestamp>].",
-)
+@seed_option
+@workers_option
+@out_option("faults")
 def faults(
     robot_path: Path,
     fault_names: str,
@@ -128,7 +126,7 @@ def faults(
     robot = load_robot(robot_path)
     names = tuple(s.strip().lower() for s in strategies.split(",") if s.strip())
     config = MatrixConfig(parse_faults(fault_names), names, seed, workers)
-    out_dir = out_dir or Path("runs") / f"faults-{datetime.now():%Y%m%d-%H%M%S}"
+    out_dir = out_dir or default_out("faults")
     console = Console()
     total = len(config.faults) * len(config.strategies)
     console.print(f"balancebot faults: {total} cells ({workers} workers) → {out_dir}")

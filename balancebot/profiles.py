@@ -210,8 +210,8 @@ class SubjectProfile(_Section):
             worst = max(signed_distance(support_F, p) for p in self.dz.polygon_F)
             if worst > 1e-3:
                 raise ValueError(
-                    f"the deadband zone reaches {100 * worst:.1f} cm outside the support "
-                    "polygon of the feet (foot_length, foot_width, stance_width)"
+                    f"dz.polygon: the deadband zone reaches {100 * worst:.1f} cm outside the "
+                    "support polygon of the feet (foot_length, foot_width, stance_width)"
                 )
         return self
 
@@ -230,9 +230,11 @@ def _load(path: Path, model: type[BaseModel]) -> BaseModel:
         return model.model_validate(data)
     except ValidationError as err:
         first = err.errors()[0]
-        field = ".".join(str(p) for p in first["loc"]) or "(top level)"
+        field, problem = ".".join(str(p) for p in first["loc"]), first["msg"]
+        if not field:  # a check across fields names its field: ValueError("dz.polygon: …")
+            field, _, problem = problem.removeprefix("Value error, ").partition(": ")
         more = f" (and {err.error_count() - 1} more problems)" if err.error_count() > 1 else ""
-        raise ProfileError(path, field, first["msg"] + more) from None
+        raise ProfileError(path, field or "(top level)", problem + more) from None
 
 
 def load_robot(path: Path | str = DEFAULT_ROBOT) -> RobotProfile:

@@ -91,10 +91,17 @@ def test_a_bad_subject_profile_is_named_with_its_field(
     assert names in text
 
 
-@pytest.mark.xfail(
-    strict=True, reason="profiles.py does not check the DZ against the support polygon"
-)
-def test_a_dz_outside_the_support_polygon_is_refused(tmp_path):
+def test_a_dz_outside_the_support_polygon_is_refused(tmp_path, monkeypatch, capsys):
+    path = write(tmp_path, "s1.toml", SUBJECT.format(mass=70.0, polygon=DZ_IN_FRONT_OF_THE_TOES))
+    code, text = cli(
+        monkeypatch, capsys, "run", "--sim", "--strategy", "mba", "--subject", str(path),
+        "--out", str(tmp_path / "run"),
+    )  # fmt: skip
+    assert code == 2
+    assert "outside the support polygon" in text
+
+
+def test_a_dz_outside_the_support_polygon_names_the_polygon(tmp_path):
     path = write(tmp_path, "s1.toml", SUBJECT.format(mass=70.0, polygon=DZ_IN_FRONT_OF_THE_TOES))
     with pytest.raises(ProfileError) as err:
         load_subject(path)
@@ -118,7 +125,6 @@ def test_bad_arguments_are_one_line_and_status_2(tmp_path, monkeypatch, capsys, 
     assert complaint in text
 
 
-@pytest.mark.xfail(strict=True, reason="run --sim does not check --duration (run does)")
 def test_a_negative_sim_duration_is_refused(tmp_path, monkeypatch, capsys):
     code, text = cli(
         monkeypatch, capsys, "run", "--sim", "--strategy", "mba", "--duration", "-1",
@@ -159,9 +165,6 @@ def test_a_port_in_use_for_the_mocap_is_a_clear_error(tmp_path, monkeypatch, cap
     assert not (tmp_path / "x.toml").exists()
 
 
-@pytest.mark.xfail(
-    strict=True, raises=OSError, reason="NetFTEmulator.__init__ does not wrap bind() errors"
-)
 def test_a_port_in_use_for_the_netft_emulator_is_a_clear_error(monkeypatch, capsys, busy_port):
     code, text = cli(monkeypatch, capsys, "emulate", "netft", "--port", str(busy_port))
     assert code == 2

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import json
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -19,7 +19,7 @@ from hypothesis import strategies as st
 
 from balancebot.analysis.runlog import read_run_log
 from balancebot.errors import UsageError
-from balancebot.faults_cli import faults, render_markdown
+from balancebot.faults_cli import departures, faults, render_markdown
 from balancebot.interfaces import HumanSample
 from balancebot.profiles import load_robot
 from balancebot.sim.faults import (
@@ -171,36 +171,29 @@ def test_ft_faults_stop_the_robot_with_a_controlled_deceleration(cells, fault, r
     assert cell.rows_lost == 0
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="loop.py cannot tell a stuck F/T reading from a steady one: no repeat detector",
-)
-def test_a_stuck_ft_reading_stops_the_robot(cells):
+def test_a_stuck_ft_reading_stops_the_robot_with_a_controlled_deceleration(cells):
     cell = cells["ft_stuck", "mba"]
+    log = log_of(cell)
+    t0 = events(log, EVENT_PREFIX + cell.fault)[0]
+    detected = log["t"][[f.startswith("ft_stuck") for f in log["fault"]]]
+    assert t0 < detected[0] <= t0 + ROBOT.safety.ft_stuck_s + 2 * DT
+    assert cell.reason.startswith("ft_stuck")
     assert cell.outcome == "stopped"
     assert cell.controlled_stop
 
 
-def test_a_robot_command_failure_ends_the_loop_without_escaping(cells):
-    cell = cells["robot_command_failure", "mba"]
-    meta = json.loads(Path(cell.log).with_suffix(".meta.json").read_text())
-    assert cell.outcome == "stopped"
-    assert cell.stop_calls >= 1  # robot.stop() called on the way out
-    assert meta["status"] == "finished"
-    assert meta["summary"]["faults"]
-    assert cell.rows_lost <= 1  # only the tick whose command failed
-    assert Path(cell.log).read_bytes().endswith(b"\n")
-
-
-@pytest.mark.xfail(
-    strict=True,
-    reason="run_loop breaks on a DriverError without logging the tick or setting the reason",
-)
-def test_a_robot_command_failure_is_recorded_in_the_log(cells):
+def test_a_robot_command_failure_ends_the_loop_and_is_logged(cells):
     cell = cells["robot_command_failure", "mba"]
     log = log_of(cell)
-    assert log["fault"][-1].startswith("driver")
-    assert cell.reason.startswith("driver")
+    meta = json.loads(Path(cell.log).with_suffix(".meta.json").read_text())
+    assert cell.reason.startswith("driver: injected: robot command failed")
+    assert log["fault"][-1] == cell.reason and log["mode"][-1] == "stop"
+    assert log["t"][-1] == pytest.approx(exit_t(log) + ASSIST_DELAY_S, abs=2 * DT)
+    assert cell.outcome == "stopped"
+    assert cell.stop_calls >= 1  # the robot's own stop() on the way out
+    assert meta["status"] == "finished"
+    assert cell.rows_lost == 0
+    assert Path(cell.log).read_bytes().endswith(b"\n")
 
 
 def test_a_joint_started_near_its_limit_never_passes_it(cells):
@@ -322,10 +315,17 @@ def test_the_matrix_renders_one_markdown_row_per_cell(cells):
     rows = [line for line in text.splitlines() if line.startswith("| ")]
     assert len(rows) == 1 + len(cells)
     assert all(row.count("|") == rows[0].count("|") for row in rows)
-    assert "| ft_stuck | mba | stopped | **recovered** |" in text  # a departure from §6
     assert "| none | mba | recovered | recovered |" in text
     peak = cells["none", "mba"].peak_force_pct_bw
     assert math.isfinite(peak) and 0.0 < peak < 50.0
+
+
+def test_departures_from_the_policy_are_flagged_unless_the_strategy_fails_anyway(cells):
+    base, held, stop = (cells[f, "mba"] for f in ("none", "mocap_dropout_long_assist", "ft_nan"))
+    assert departures([base, held, stop]) == [False, False, False]
+    fell = [replace(c, outcome="fell") for c in (base, held, stop)]
+    assert departures(fell) == [True, False, True]  # a hold cannot be blamed for the baseline
+    assert "| ft_nan | mba | stopped | **fell** |" in render_markdown(fell)
 
 
 def test_the_faults_command_writes_the_matrix(tmp_path):

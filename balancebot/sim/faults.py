@@ -388,7 +388,7 @@ class CellResult:
     rows_expected: int  # ticks the loop ran (its duration at the control rate)
     rows_logged: int
     rows_lost: int
-    injected_t_s: float | None  # log time of the first inject event
+    injected_t_s: float | None  # log time of the first inject event (sigkill: of the kill)
     hold_s: float  # time in mode hold [s]
     controlled_stop: bool | None  # commands ramped to rest within the limits (None: no stop)
     stop_calls: int  # robot.stop() calls

@@ -54,10 +54,13 @@ class VirtualSubject:
 def _matched(
     rng: np.random.Generator, sexes: list[Sex], pooled: Normal, offset: float
 ) -> np.ndarray:
-    """Sex-offset normal draws rescaled to the pooled sample mean and SD exactly."""
+    """Sex-offset normal draws rescaled to the pooled sample mean and SD exactly (a single
+    subject is the sex-offset mean: one draw has no spread to rescale)."""
     mean, sd = pooled
     within = math.sqrt(max(sd * sd - offset * offset, 1e-12))
     x = np.array([mean + (offset if s == "m" else -offset) for s in sexes])
+    if len(x) < 2:
+        return x
     x = x + within * rng.standard_normal(len(sexes))
     return mean + sd * (x - x.mean()) / x.std(ddof=1)
 

@@ -1,0 +1,46 @@
+"""Click options shared by several commands, so each is spelled (and defaulted) once."""
+
+from __future__ import annotations
+
+from datetime import datetime
+from pathlib import Path
+
+import click
+
+from balancebot.profiles import DEFAULT_ROBOT, DEFAULT_SUBJECT
+
+robot_option = click.option(
+    "--robot",
+    "robot_path",
+    type=click.Path(path_type=Path, dir_okay=False),
+    default=DEFAULT_ROBOT,
+    show_default="profiles/robots/kairos.toml",
+    help="Robot profile (TOML).",
+)
+
+subject_option = click.option(
+    "--subject",
+    "subject_path",
+    type=click.Path(path_type=Path, dir_okay=False),
+    default=DEFAULT_SUBJECT,
+    show_default="profiles/subjects/demo.toml",
+    help="Subject profile with a calibrated [dz].",
+)
+
+seed_option = click.option("--seed", default=0, show_default=True, help="Seed of the simulation.")
+workers_option = click.option("--workers", default=2, show_default=True, help="Processes.")
+
+
+def out_option(kind: str) -> click.decorators.FC:
+    """``--out DIR``, by default ``runs/<kind>-<timestamp>`` (see :func:`default_out`)."""
+    return click.option(
+        "--out",
+        "out_dir",
+        type=click.Path(path_type=Path, file_okay=False),
+        default=None,
+        help=f"Output directory [default: runs/{kind}-<timestamp>].",
+    )
+
+
+def default_out(kind: str) -> Path:
+    return Path("runs") / f"{kind}-{datetime.now():%Y%m%d-%H%M%S}"

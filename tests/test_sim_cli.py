@@ -1,0 +1,95 @@
+"""End to end: a short simulated campaign and one simulated session through the real CLI."""
+
+from __future__ import annotations
+
+import csv
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from balancebot.recording import LOG_COLUMNS
+
+TRIAL_COLUMNS = (
+    "subject", "sex", "mass_kg", "height_m", "strategy", "direction", "trial", "success",
+    "dt_out_s", "dmax_cm", "fmax_x_pct", "fmax_z_pct",
+)  # fmt: skip
+INDICES = ("dt_out_s", "dmax_cm", "fmax_x_pct", "fmax_z_pct")
+
+
+def balancebot(*args: str, timeout: float = 300.0) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [sys.executable, "-c", "from balancebot.cli import main; main()", *args],
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+    )
+
+
+@pytest.fixture(scope="module")
+def campaign(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    out = tmp_path_factory.mktemp("sim")
+    done = balancebot(
+        "sim", "--subjects", "2", "--trials", "2", "--strategies", "hwa,mba", "--out", str(out)
+    )
+    assert done.returncode == 0, done.stderr
+    assert "Balance performance" in done.stdout
+    return out
+
+
+def test_campaign_writes_the_study_files(campaign: Path) -> None:
+    rows = list(csv.DictReader((campaign / "trials.csv").read_text().splitlines()))
+    assert tuple(rows[0].keys()) == TRIAL_COLUMNS
+    assert len(rows) == 2 * 2 * 2  # subjects × strategies × trials, one trial per log
+    assert {r["direction"] for r in rows} == {"fwd", "bwd"}
+    for r in rows:  # Δt_out is defined exactly for the successful trials
+        assert (r["dt_out_s"] != "") == (r["success"] == "1")
+    summary = json.loads((campaign / "summary.json").read_text())
+    assert set(summary) == {"config", "results", "sign_tests"}
+    for strategy in ("hwa", "mba"):
+        for direction in ("fwd", "bwd"):
+            group = summary["results"][strategy][direction]
+            assert group["n_trials"] == 2
+            assert set(INDICES) <= set(group)
+    assert (campaign / "table.md").read_text().startswith("#")
+    plots = {p.name for p in (campaign / "plots").glob("*.png")}
+    assert {"example_hwa.png", "example_mba.png"} <= plots
+    assert {f"box_{index}.png" for index in INDICES} <= plots
+
+
+def test_campaign_logs_carry_the_columns_at_the_control_rate(campaign: Path) -> None:
+    logs = sorted((campaign / "runs").glob("*.csv"))
+    assert len(logs) == 8
+    reader = csv.reader(logs[0].read_text().splitlines())
+    header = next(reader)
+    assert set(LOG_COLUMNS) <= set(header)
+    t = [float(row[0]) for row in reader]
+    assert t[1] - t[0] == pytest.approx(0.002, abs=1e-6)
+    for log in logs:
+        meta = json.loads(log.with_suffix(".meta.json").read_text())
+        assert meta["status"] == "finished" and meta["strategy"] in ("hwa", "mba")
+
+
+def test_mba_catches_every_fall_and_hwa_does_not(campaign: Path) -> None:
+    """The pattern of the study, from the physics of two subjects."""
+    rows = list(csv.DictReader((campaign / "trials.csv").read_text().splitlines()))
+    success = {s: [r["success"] == "1" for r in rows if r["strategy"] == s] for s in ("hwa", "mba")}
+    assert all(success["mba"])
+    assert not any(success["hwa"])
+    forces = [float(r["fmax_x_pct"]) for r in rows if r["strategy"] == "mba"]
+    assert max(forces) < 15.0  # a few per cent of body weight
+
+
+def test_run_sim_writes_log_and_meta(tmp_path: Path) -> None:
+    out = tmp_path / "run"
+    done = balancebot("run", "--sim", "--strategy", "fsa", "--duration", "4", "--out", str(out))
+    assert done.returncode == 0, done.stderr
+    rows = list(csv.DictReader((out / "log.csv").read_text().splitlines()))
+    # 4 s at 500 Hz, then the controlled stop (at least safety.stop_time_s = 0.3 s)
+    assert 2000 <= len(rows) <= (4.0 + 1.0) / 0.002
+    assert rows[-1]["mode"] == "stop"
+    meta = json.loads((out / "meta.json").read_text())
+    assert meta["strategy"] == "fsa" and meta["status"] == "finished"
+    assert {"placo", "pin", "pybullet"} <= set(meta["versions"])
