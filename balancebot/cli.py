@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import json
 import sys
+from collections.abc import Iterator
+from contextlib import contextmanager, nullcontext
 from pathlib import Path
 
 import click
@@ -155,6 +157,7 @@ def sim(
 @click.option("--sim", "use_sim", is_flag=True, help="The simulated person and robot (PyBullet).")
 @click.option("--dry-run", is_flag=True, help="Emulated sensors and a kinematic robot.")
 @seed_option
+@click.option("--viz", is_flag=True, help="Live 3D view in the browser (meshcat).")
 def run(
     robot_path: Path,
     strategy: str,
@@ -164,35 +167,47 @@ def run(
     use_sim: bool,
     dry_run: bool,
     seed: int,
+    viz: bool,
 ) -> None:
     """Assist a person: the control loop on the robot, or with --sim on the simulated person."""
     if use_sim and dry_run:
         raise click.UsageError("choose one of --sim and --dry-run")
     out_dir = out_dir or default_out("run")
     robot, subject = load_robot(robot_path), load_subject(subject_path)
-    if use_sim:
+    with _viewer() if viz else nullcontext() as viewer:
+        if not use_sim:
+            from balancebot.run_hardware import run_hardware
+
+            observe = viewer.callback() if viewer else None
+            run_hardware(robot_path, subject_path, strategy, duration_s, out_dir, dry_run, observe)
+            return
         from balancebot.sim.campaign import RepeatingTrials, run_trials, subject_meta
         from balancebot.sim.population import body_gains_person
 
-        person = body_gains_person(subject)
         meta = subject_meta(
             subject, strategy, seed, mode="sim", robot_profile=robot.model_dump(),
             robot_path=str(robot_path), subject_path=str(subject_path),
         )  # fmt: skip
         summary = run_trials(
-            robot, person, subject, strategy,
+            robot, body_gains_person(subject), subject, strategy,
             lambda plant: RepeatingTrials(plant, _alternating()),
             out_dir / "log.csv", meta, seed, duration_s,
+            observe=(lambda plant: viewer.callback(plant.person)) if viewer else None,
         )  # fmt: skip
-    else:
-        from balancebot.run_hardware import run_hardware
-
-        summary = run_hardware(robot_path, subject_path, strategy, duration_s, out_dir, dry_run)
-        return
     click.echo(
         f"{summary.ticks} ticks ({summary.duration_s:.1f} s), ended: {summary.reason}; "
         f"faults: {summary.faults or 'none'}; log in {out_dir / 'log.csv'}"
     )
+
+
+@contextmanager
+def _viewer() -> Iterator[object]:
+    """The live 3D view (meshcat), closed when the run ends."""
+    from balancebot.viz import Viewer
+
+    with Viewer() as viewer:
+        click.echo(f"live view: {viewer.web_url}")
+        yield viewer
 
 
 def _alternating():

@@ -6,6 +6,8 @@ rehearsed. The velocity is applied for one period: q ← q + q̇·dt, clipped to
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 
 from balancebot.interfaces import RobotState
@@ -18,7 +20,7 @@ class KinematicRobot:
         dt: float,
         q_min: np.ndarray,
         q_max: np.ndarray,
-        now: callable = None,  # type: ignore[valid-type]
+        now: Callable[[], float] | None = None,
     ):
         self.q = np.array(q0, dtype=float)
         self.qd = np.zeros_like(self.q)

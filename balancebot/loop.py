@@ -210,6 +210,10 @@ class LoopSummary:
     tick_us_p99: float = 0.0
 
 
+#: Called after every tick with the loop time [s], the tick's result and the robot state.
+Observer = Callable[[float, TickResult, RobotState], None]
+
+
 @dataclass(frozen=True)
 class Roles:
     """The four objects the loop talks to (hardware drivers, emulators or the plant)."""
@@ -227,8 +231,12 @@ def run_loop(
     duration_s: float,
     done: Callable[[], bool] | None = None,
     extra: Callable[[], Mapping[str, object]] | None = None,
+    observe: Observer | None = None,
 ) -> LoopSummary:
     """Run ticks until ``duration_s``, ``done()`` or a stop; always ends with the robot at rest.
+
+    ``observe(t, result, state)`` is called after every tick (e.g. a live view that decimates
+    itself); ``extra()`` adds columns to the tick's log row.
 
     Ctrl-C and driver errors start a controlled stop; the loop keeps ticking until the safety
     filter reports rest, then ``robot.stop()`` is called on every path.
@@ -259,6 +267,8 @@ def run_loop(
                 _note(summary, "driver")
                 log.write({"t": t, "mode": "stop", "fault": summary.reason})
                 break
+            if observe is not None:
+                observe(t, result, state)
             if sample is not None and sample.elbow_rad is not None:
                 elbow_rad = sample.elbow_rad
             row = log_row(t, result, state, elbow_rad)

@@ -10,7 +10,7 @@ import click
 
 from balancebot.errors import UsageError
 from balancebot.hardware import dry_run_roles, hardware_roles, startup_checks, stream_counts
-from balancebot.loop import ControlTick, LoopSummary, Roles
+from balancebot.loop import ControlTick, LoopSummary, Observer, Roles
 from balancebot.profiles import load_robot, load_subject
 from balancebot.recording import write_json_atomic
 from balancebot.robot_model import URDF_PATH
@@ -24,8 +24,10 @@ def run_hardware(
     duration_s: float,
     out_dir: Path,
     dry_run: bool,
+    observe: Observer | None = None,
 ) -> LoopSummary:
-    """One session at the control rate; writes ``out_dir/log.csv`` and ``out_dir/meta.json``.
+    """One session at the control rate; writes ``out_dir/log.csv`` and ``out_dir/meta.json``;
+    ``observe`` is called after every tick (a live view).
 
     Refuses to overwrite an earlier run's log. Prints a short end summary and returns it.
     """
@@ -53,7 +55,7 @@ def run_hardware(
         startup_checks(roles, robot)
         click.echo("start-up checks passed; biasing the F/T sensor: keep the handle unloaded")
         try:
-            summary = run_session(tick, roles, log_path, meta, duration_s)
+            summary = run_session(tick, roles, log_path, meta, duration_s, observe=observe)
         finally:
             _record_stream_counts(log_path.with_name("meta.json"), roles)
     faults = ", ".join(f"{name} ×{n}" for name, n in summary.faults.items()) or "none"

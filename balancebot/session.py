@@ -18,7 +18,7 @@ import numpy as np
 from balancebot import __version__
 from balancebot.errors import DriverError
 from balancebot.interfaces import WrenchReading
-from balancebot.loop import ControlTick, LoopSummary, Roles, run_loop
+from balancebot.loop import ControlTick, LoopSummary, Observer, Roles, run_loop
 from balancebot.recording import LOG_COLUMNS, RunLog, write_json_atomic
 
 
@@ -58,6 +58,7 @@ def run_session(
     done: Callable[[], bool] | None = None,
     extra: Callable[[], Mapping[str, object]] | None = None,
     extra_columns: tuple[str, ...] = (),
+    observe: Observer | None = None,
 ) -> LoopSummary:
     """Bias, reset every stage at the measured pose, run the loop, finalise the meta file."""
     log_path = Path(log_path)
@@ -73,7 +74,7 @@ def run_session(
         rest = collect_rest_readings(roles, tick.robot.wrench.bias_samples, timeout_s=2.0)
         tick.start(roles.robot.read(), rest, roles.clock.now())
         log = RunLog(log_path, LOG_COLUMNS + extra_columns)
-        summary = run_loop(tick, roles, log, duration_s, done=done, extra=extra)
+        summary = run_loop(tick, roles, log, duration_s, done=done, extra=extra, observe=observe)
     except BaseException as err:
         summary.reason = f"{type(err).__name__}: {err}"
         roles.robot.stop()

@@ -20,7 +20,7 @@ import numpy as np
 from balancebot.balance.calibration import CalibrationRecorder
 from balancebot.control.strategies import STRATEGIES
 from balancebot.errors import UsageError
-from balancebot.loop import ControlTick, LoopSummary, Roles
+from balancebot.loop import ControlTick, LoopSummary, Observer, Roles
 from balancebot.profiles import DzSection, RobotProfile, SubjectProfile
 from balancebot.robot_model import URDF_PATH
 from balancebot.session import run_session
@@ -160,8 +160,10 @@ def run_trials(
     meta: dict,
     seed: int,
     duration_s: float,
+    observe: Callable[[Plant], Observer] | None = None,
 ) -> LoopSummary:
-    """One session of the simulated person through the control loop, logged to ``log_path``."""
+    """One session of the simulated person through the control loop, logged to ``log_path``;
+    ``observe(plant)`` gives the loop's per-tick observer (a live view)."""
     plant = Plant(robot, subject, person, seed=seed)
     try:
         tick = ControlTick(robot, subject, strategy, URDF_PATH)
@@ -175,6 +177,7 @@ def run_trials(
             done=trials.done,
             extra=trials.extra,
             extra_columns=SIM_COLUMNS,
+            observe=observe(plant) if observe is not None else None,
         )
     finally:
         plant.close()
