@@ -85,6 +85,7 @@ def bench(
 @seed_option
 @workers_option
 @out_option("sim")
+@click.option("--viz", is_flag=True, help="Live 3D view (runs the trials in this process).")
 def sim(
     robot_path: Path,
     subjects: int,
@@ -93,6 +94,7 @@ def sim(
     seed: int,
     workers: int,
     out_dir: Path | None,
+    viz: bool,
 ) -> None:
     """Run the simulated experiment: calibrate virtual subjects, run every strategy's trials."""
     from rich.console import Console
@@ -124,7 +126,9 @@ def sim(
                 bars[stage] = progress.add_task(stage, total=total)
             progress.update(bars[stage], completed=done)
 
-        output = run_campaign(config, robot, out_dir, on_progress)
+        with _viewer() if viz else nullcontext() as viewer:
+            observe = (lambda plant: viewer.callback(plant.person)) if viewer else None
+            output = run_campaign(config, robot, out_dir, on_progress, observe)
     results = results_from_logs(output.logs)
     summary = write_report(
         out_dir,

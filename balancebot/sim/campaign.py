@@ -9,9 +9,11 @@ deterministic for its seed).
 
 from __future__ import annotations
 
+import functools
 import time
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import ProcessPoolExecutor
+from contextlib import ExitStack
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -196,7 +198,10 @@ def subject_meta(subject: SubjectProfile, strategy: str, seed: int, **more: obje
     }
 
 
-def _run_trial_task(args: tuple[TrialTask, RobotProfile, VirtualSubject, SubjectProfile]) -> Path:
+def _run_trial_task(
+    args: tuple[TrialTask, RobotProfile, VirtualSubject, SubjectProfile],
+    observe: Callable[[Plant], Observer] | None = None,
+) -> Path:
     task, robot, vs, subject = args
     meta = subject_meta(
         subject, task.strategy, task.seed, trial=task.trial, direction=task.direction,
@@ -205,7 +210,7 @@ def _run_trial_task(args: tuple[TrialTask, RobotProfile, VirtualSubject, Subject
     run_trials(
         robot, vs.person, subject, task.strategy,
         lambda plant: TrialDriver(plant, iter([DIRECTIONS[task.direction]])),
-        task.log_path, meta, task.seed, TRIAL_TIMEOUT_S,
+        task.log_path, meta, task.seed, TRIAL_TIMEOUT_S, observe,
     )  # fmt: skip
     return task.log_path
 
@@ -242,23 +247,32 @@ def run_campaign(
     robot: RobotProfile,
     out_dir: Path,
     progress: Callable[[str, int, int], None] = lambda stage, done, total: None,
+    observe: Callable[[Plant], Observer] | None = None,
 ) -> CampaignOutput:
     """Calibrate every subject, run every trial; ``progress(stage, done, total)`` is called as
-    tasks finish. Returns the calibrated subjects and the trial logs in plan order."""
+    tasks finish. Returns the calibrated subjects and the trial logs in plan order.
+
+    With ``observe`` (a live view, which lives in this process) the trials run here one after
+    another instead of in ``config.workers`` processes."""
     t0 = time.monotonic()
     cohort = population(config)
     runs_dir = out_dir / "runs"
     runs_dir.mkdir(parents=True, exist_ok=True)
     tasks = plan_trials(config, runs_dir)
-    with ProcessPoolExecutor(max_workers=config.workers) as pool:
+    with ExitStack() as stack:
+        if observe is None:
+            pool = stack.enter_context(ProcessPoolExecutor(max_workers=config.workers))
+            mapper, trial = pool.map, _run_trial_task
+        else:
+            mapper, trial = map, functools.partial(_run_trial_task, observe=observe)
         calibrations = [(vs, robot, config.seed + 1000 + i) for i, vs in enumerate(cohort)]
         subjects = []
-        for k, subject in enumerate(pool.map(_calibrate_task, calibrations), start=1):
+        for k, subject in enumerate(mapper(_calibrate_task, calibrations), start=1):
             subjects.append(subject)
             progress("calibration", k, len(cohort))
         jobs = [(t, robot, cohort[t.subject_index], subjects[t.subject_index]) for t in tasks]
         logs = []
-        for k, log in enumerate(pool.map(_run_trial_task, jobs), start=1):
+        for k, log in enumerate(mapper(trial, jobs), start=1):
             logs.append(log)
             progress("trials", k, len(tasks))
     return CampaignOutput(subjects, logs, time.monotonic() - t0)
