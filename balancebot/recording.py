@@ -13,6 +13,8 @@ import os
 from collections.abc import Iterable, Mapping
 from pathlib import Path
 
+from balancebot.closing import Closing
+
 #: Columns every run log carries (the analysis reads these); drivers and the plant may add more.
 LOG_COLUMNS: tuple[str, ...] = (
     "t",  # s, loop clock
@@ -45,7 +47,7 @@ def _cell(value: object) -> str:
     return str(value).replace(",", ";").replace("\n", " ")
 
 
-class RunLog:
+class RunLog(Closing):
     """Append-only CSV log with whole-line, periodic writes (``with RunLog(...) as log:``)."""
 
     def __init__(
@@ -87,12 +89,6 @@ class RunLog:
             os.fsync(self._fd)
             os.close(self._fd)
             self._fd = -1
-
-    def __enter__(self) -> RunLog:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
 
 
 def write_json_atomic(path: Path | str, data: Mapping[str, object]) -> Path:

@@ -27,6 +27,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from balancebot.closing import Closing
 from balancebot.errors import BalancebotError
 from balancebot.robot_model import URDF_PATH
 
@@ -270,7 +271,7 @@ class _RobotScene:
             self._channel.set_transform(node, self.data.oMi[joint].homogeneous)
 
 
-class Viewer:
+class Viewer(Closing):
     """A meshcat scene of the session, updated from the control loop (module docstring).
 
     ``rate_hz``: publishing rate limit; ``zmq_url``: an already running meshcat server (else
@@ -424,12 +425,6 @@ class Viewer:
             window.server_proc.kill()
             window.server_proc.wait()
             window.server_proc = None
-
-    def __enter__(self) -> Viewer:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
 
 
 def _probe(zmq_url: str, timeout_s: float) -> None:

@@ -17,6 +17,7 @@ from typing import Any
 
 import numpy as np
 
+from balancebot.closing import Closing
 from balancebot.errors import DriverError
 from balancebot.profiles import BaseEndpoint
 
@@ -69,7 +70,7 @@ def odometry_from_message(message: dict[str, Any], t: float) -> BaseOdometry:
     )
 
 
-class SummitBase:
+class SummitBase(Closing):
     """rosbridge client of the base at ``ws://host:port``; zero twist on stop and on close.
 
     ``command()`` may be called every loop tick; it publishes at most ``publish_rate_hz``
@@ -143,12 +144,6 @@ class SummitBase:
             self._cmd.unadvertise()
             self._odom.unsubscribe()
             self._ros.close()
-
-    def __enter__(self) -> SummitBase:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
 
     def _publish(self, vx: float, vy: float, wz: float) -> None:
         self._last_publish = time.monotonic()

@@ -10,6 +10,7 @@ import math
 
 import numpy as np
 
+from balancebot.closing import Closing
 from balancebot.drivers.base import SummitBase
 from balancebot.drivers.ur import URArm
 from balancebot.errors import DriverError
@@ -30,7 +31,7 @@ def world_rates_from_base_twist(twist_B: np.ndarray, yaw_rad: float) -> np.ndarr
     return np.array([c * vx - s * vy, s * vx + c * vy, wz])
 
 
-class KairosRobot:
+class KairosRobot(Closing):
     """The Robot protocol over one base and one arm; ``stop()`` stops both, even if one fails."""
 
     def __init__(self, arm: URArm, base: SummitBase, clock: Clock):
@@ -72,9 +73,3 @@ class KairosRobot:
                 self._base.close()
             finally:
                 self._arm.close()
-
-    def __enter__(self) -> KairosRobot:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()

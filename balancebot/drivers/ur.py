@@ -13,6 +13,7 @@ from typing import Any
 
 import numpy as np
 
+from balancebot.closing import Closing
 from balancebot.errors import DriverError
 from balancebot.interfaces import Clock, WrenchReading
 from balancebot.profiles import ControlSection, LimitsSection, UrEndpoint
@@ -33,7 +34,7 @@ def rtde_factories() -> tuple[InterfaceFactory, InterfaceFactory]:
     return rtde_control.RTDEControlInterface, rtde_receive.RTDEReceiveInterface
 
 
-class URArm:
+class URArm(Closing):
     """UR arm streamed with ``speedJ`` at ``control.rate_hz``; stops on every exit path.
 
     ``stop()`` (also from ``close()`` and the context manager) sends ``speedStop(a)`` then
@@ -119,12 +120,6 @@ class URArm:
         finally:
             self.control_interface.disconnect()
             self.receive_interface.disconnect()
-
-    def __enter__(self) -> URArm:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
 
     def _connect(self, factory: InterfaceFactory, rate_hz: float, role: str) -> Any:
         try:

@@ -23,10 +23,11 @@ import socket
 from collections import Counter
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
-from types import MappingProxyType, TracebackType
+from types import MappingProxyType
 
 import numpy as np
 
+from balancebot.closing import Closing
 from balancebot.drivers.mvn import (
     CENTER_OF_MASS,
     JOINT_ANGLES,
@@ -146,7 +147,7 @@ def _transform(pose: SegmentPose, scale: float) -> np.ndarray:
     return T
 
 
-class XsensReceiver:
+class XsensReceiver(Closing):
     """Non-blocking UDP receiver of one MVN character, bound to ``endpoint.host:endpoint.port``.
 
     ``endpoint.sender`` set: datagrams from any other address are counted as foreign and
@@ -198,17 +199,6 @@ class XsensReceiver:
 
     def close(self) -> None:
         self._socket.close()
-
-    def __enter__(self) -> XsensReceiver:
-        return self
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        self.close()
 
     def _drain(self) -> None:
         for _ in range(MAX_DRAIN):

@@ -16,12 +16,12 @@ import socket
 import threading
 import time
 from dataclasses import dataclass
-from types import TracebackType
 from typing import Literal, get_args
 
 import click
 import numpy as np
 
+from balancebot.closing import Closing
 from balancebot.drivers.mvn import (
     MAX_DATAGRAM_SIZE,
     TIME_CODE,
@@ -230,7 +230,7 @@ class SyntheticPerson:
         )
 
 
-class XsensEmulator:
+class XsensEmulator(Closing):
     """Sends a :class:`SyntheticPerson` to ``host:port`` as MVN datagrams at ``rate_hz``.
 
     Sample ``n`` (counter ``first_counter + n``) shows the person at ``t = n / rate_hz``.
@@ -361,17 +361,6 @@ class XsensEmulator:
     def close(self) -> None:
         self.stop()
         self._socket.close()
-
-    def __enter__(self) -> XsensEmulator:
-        return self
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        self.close()
 
 
 def _garbage(index: int, valid: bytes) -> bytes:
