@@ -80,6 +80,7 @@ class ControlTick:
         self.safety = SafetyFilter(robot)
         self.wrench = WrenchProcessor(robot.wrench, self.dt, T_S_HANDLE[:3, 3])
         self.force_cap_N = robot.safety.force_cap_body_weight * subject.mass * GRAVITY
+        self._ft_stale_s = robot.safety.ft_stale_s
         self._wrench_W = np.zeros(6)
         self._last_reading_t = -math.inf
         self._hold: Setpoint | None = None
@@ -136,7 +137,7 @@ class ControlTick:
             if self.wrench.last_good_t == reading.t:
                 self._last_reading_t = t
             fault = fault or self._stuck_check(reading, t)
-        if not fault and t - self._last_reading_t > self.robot.safety.ft_stale_s:
+        if not fault and t - self._last_reading_t > self._ft_stale_s:
             fault = "ft_stale"
         if fault and not self.safety.stopping:
             self.safety.begin_stop()

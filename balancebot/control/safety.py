@@ -55,6 +55,8 @@ class SafetyFilter:
             limits.base_yaw_acceleration,
             np.full(len(UR16E), limits.arm_acceleration),
         ]
+        self._qd_max = self.qd_max.tolist()
+        self._rate_dt, self._rate = 0.0, [0.0] * 9  # dt [s] and dt·qdd_max of the last filter
         self.stop_time_s = profile.safety.stop_time_s
         self.nonfinite_count = 0
         self._u = np.zeros(9)
@@ -100,7 +102,8 @@ class SafetyFilter:
         request = np.asarray(qdot, dtype=float)
         if request.shape != (9,):
             raise UsageError(f"qdot must have 9 entries, got shape {request.shape}")
-        if not all(map(math.isfinite, request.tolist())):
+        values = request.tolist()
+        if not all(map(math.isfinite, values)):
             self.nonfinite_count += 1
             self.begin_stop()
         if self._stop_u0 is not None:
@@ -110,19 +113,28 @@ class SafetyFilter:
             else:
                 self._u = self._stop_u0 * (1.0 - self._stop_elapsed / self._stop_T)
             return self._u.copy()
-        scale = self._scale(request, self.qd_max)
+        # on plain floats: scale into the speed caps, then the change into the rate caps
+        scale = self._scale(values, self._qd_max)
         if scale < 1.0:
-            request = request * scale
-        delta = request - self._u
-        scale = self._scale(delta, dt * self.qdd_max)
-        self._u = self._u + delta * scale if scale < 1.0 else request.copy()
+            values = [v * scale for v in values]
+        previous = self._u.tolist()
+        delta = list(map(operator.sub, values, previous))
+        scale = self._scale(delta, self._rate_bounds(dt))
+        if scale < 1.0:
+            values = [u + d * scale for u, d in zip(previous, delta, strict=True)]
+        self._u = np.array(values)
         return self._u.copy()
 
+    def _rate_bounds(self, dt: float) -> list[float]:
+        """``dt·qdd_max`` as floats, kept while dt holds."""
+        if dt != self._rate_dt:
+            self._rate_dt, self._rate = dt, (dt * self.qdd_max).tolist()
+        return self._rate
+
     @staticmethod
-    def _scale(v: np.ndarray, bound: np.ndarray) -> float:
+    def _scale(values: list[float], bounds: list[float]) -> float:
         """Largest ``s ≤ 1`` with ``|s·v_i| ≤ bound_i``, the base (x, y) pair taken as a norm
         (``bound[0]``; its components are then within bound too)."""
-        values, bounds = v.tolist(), bound.tolist()
         ratio = max(map(operator.truediv, map(abs, values), bounds))  # max |v_i| / bound_i
         ratio = max(ratio, math.hypot(values[0], values[1]) / bounds[0])
         return 1.0 if ratio <= 1.0 else 1.0 / ratio

@@ -231,6 +231,8 @@ class _SpringAssistance(abc.ABC):
         self._assisting = False
         self._previous_state = DzState.STABLE
         self._frozen: tuple[np.ndarray, np.ndarray] = (np.eye(4), _E_X)
+        self._p1_cached: list[float] | None = None  # p1_W of the read-only principal frame _R_WP
+        self._R_WP = _IDENTITY3
 
     def reset(self, T_W_handle: np.ndarray, t: float) -> None:
         self._ramp.reset()
@@ -269,7 +271,10 @@ class _SpringAssistance(abc.ABC):
             k_p = (level * self._k_p1, 0.0, 0.0, 0.0, 0.0, 0.0)
             self._spring_level, self._spring_gains = level, (_read_only(d_p), _read_only(k_p))
         d_p, k_p = self._spring_gains
-        return Setpoint(T_W_ref, principal_frame(p1_W), self._m_p, d_p, k_p)
+        p1 = p1_W.tolist()
+        if p1 != self._p1_cached:  # p1 is constant during an MBA assistance
+            self._p1_cached, self._R_WP = p1, _read_only(principal_frame(p1_W))
+        return Setpoint(T_W_ref, self._R_WP, self._m_p, d_p, k_p)
 
     @abc.abstractmethod
     def _anchor(self, balance: BalanceState, T_W_handle: np.ndarray) -> None:
@@ -335,7 +340,9 @@ class MirroredBalance(_SpringAssistance):
         if balance.fresh:
             self._mirror = mirror_cop(balance.cop_W, self._line_point_W, self._normal_in_W)
         T_W_ref = np.array(T_W_handle, dtype=float)
-        T_W_ref[:3, 3] += 2.0 * self._mirror.distance_m * self._mirror.p1_W
+        shift = 2.0 * self._mirror.distance_m
+        for i, p1_i in enumerate(self._mirror.p1_W.tolist()):
+            T_W_ref[i, 3] += shift * p1_i
         return T_W_ref, self._mirror.p1_W
 
 

@@ -62,6 +62,7 @@ class WholeBody:
         self._q_full = np.array(self.robot.state.q)
         self._q_full[:7] = (0, 0, 0, 0, 0, 0, 1)  # masked floating base at the origin
         self._q_in = np.empty(9)
+        self._pose_error = np.empty(6)
         self._q_key: bytes | None = None  # the q whose kinematics PlaCo holds
         self._T_W_handle = np.eye(4)  # handle pose at that q, read-only
 
@@ -79,7 +80,7 @@ class WholeBody:
         self._posture = solver.add_joints_task()
         self._posture.set_joints(dict(zip(ARM_JOINTS, self._ik.preferred_arm_q, strict=True)))
         self._posture.configure("posture", "soft", self._ik.posture_weight)
-        self._arm_q_pref = np.array(self._ik.preferred_arm_q)
+        self._arm_q_pref = [float(x) for x in self._ik.preferred_arm_q]
         self._posture_step = self.dt * self._ik.posture_gain
         if self._ik.regularization > 0:
             solver.add_regularization_task(self._ik.regularization)
@@ -144,21 +145,24 @@ class WholeBody:
         np.maximum(q, self.q_min, out=self._q_in)
         self._set_q(np.minimum(self._q_in, self.q_max, out=self._q_in))
         p, R = self._T_W_handle[:3, 3], self._T_W_handle[:3, :3]
-        gain = self._ik.clik_gain
-        v = twist_W[:3] + gain * (T_W_d[:3, 3] - p)
-        w = twist_W[3:] + gain * pin.log3(T_W_d[:3, :3].dot(R.T))
+        error = self._pose_error  # [p_d − p ; log(R_d Rᵀ)]
+        np.subtract(T_W_d[:3, 3], p, out=error[:3])
+        error[3:] = pin.log3(T_W_d[:3, :3].dot(R.T))
+        nu = twist_W + self._ik.clik_gain * error  # [v; ω]
+        v = nu[:3]
         speed_sq = v.dot(v)
-        if not math.isfinite(q.dot(q) + speed_sq + w.dot(w)):  # NaN/inf in the state or target
+        if not math.isfinite(q.dot(q) + nu.dot(nu)):  # NaN/inf in the state or target
             raise IKError("non-finite measured state or target")
         step = self.dt  # [s], shortened so that the hand speed stays within its limit
         if speed_sq > self._hand_speed**2:
             step *= self._hand_speed / math.sqrt(speed_sq)
         self._position_task.target_world = p + step * v
-        self._orientation_task.R_world_frame = pin.exp3(step * w).dot(R)
-        arm_q = self._q_in[3:]
-        posture_q = arm_q + self._posture_step * (self._arm_q_pref - arm_q)
-        for name, value in zip(ARM_JOINTS, posture_q.tolist(), strict=True):
-            self._posture.set_joint(name, value)
+        self._orientation_task.R_world_frame = pin.exp3(step * nu[3:]).dot(R)
+        k = self._posture_step  # posture target q_arm + k (q_pref − q_arm), on floats
+        for name, q_arm, q_pref in zip(
+            ARM_JOINTS, self._q_in[3:].tolist(), self._arm_q_pref, strict=True
+        ):
+            self._posture.set_joint(name, q_arm + k * (q_pref - q_arm))
         self._base_speed_constraint.b = self._base_normals.dot(self._q_in[:2]) + self._base_c
         try:
             dq = self._solver.solve(False)
