@@ -23,12 +23,12 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
-import pybullet as pb
-from pybullet_utils.bullet_client import BulletClient
 
 from balancebot.profiles import SubjectProfile
 from balancebot.sim.anthropometry import DELEVA, SagittalBody, sagittal_body
 from balancebot.sim.behaviour import BehaviourParams, BodyView, Limits, PersonCommand
+from balancebot.sim.bullet import BulletClient
+from balancebot.sim.bullet import pybullet as pb
 
 G = 9.81  # m/s²
 

@@ -14,18 +14,12 @@ the handle (never a rigid constraint: control_sim §2.4).
 
 from __future__ import annotations
 
-import contextlib
 import math
-import os
-import sys
 from collections import deque
-from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-import pybullet as pb
-from pybullet_utils.bullet_client import BulletClient
 from scipy.optimize import least_squares
 
 from balancebot.interfaces import HumanSample, RobotState, WrenchReading
@@ -37,6 +31,8 @@ from balancebot.robot_model import (
     base_q_for_handle,
 )
 from balancebot.sim.behaviour import Behaviour, PersonCommand
+from balancebot.sim.bullet import BulletClient, c_stdout_silenced
+from balancebot.sim.bullet import pybullet as pb
 from balancebot.sim.person import G, Person, PersonParams
 
 PHYSICS_DT_S = 0.001  # 1 kHz physics
@@ -55,20 +51,6 @@ class Truth:
     elbow_rad: float
     state: str  # behaviour state
     hand_force_W: np.ndarray  # (3,) force of the handle on the hand [N]
-
-
-@contextlib.contextmanager
-def _c_stdout_silenced() -> Iterator[None]:
-    """PyBullet's C code prints to file descriptor 1 on connect and on a solver switch."""
-    sys.stdout.flush()
-    saved, devnull = os.dup(1), os.open(os.devnull, os.O_WRONLY)
-    try:
-        os.dup2(devnull, 1)
-        yield
-    finally:
-        os.dup2(saved, 1)
-        os.close(saved)
-        os.close(devnull)
 
 
 def arm_q_for_height(z_B: float, arm_q0: np.ndarray) -> np.ndarray:
@@ -213,7 +195,7 @@ class Plant:
         self._ft_white = np.zeros((1024, 6))
         self._ft_white_i = len(self._ft_white)
 
-        with _c_stdout_silenced():
+        with c_stdout_silenced():
             self.client = c = BulletClient(connection_mode=pb.DIRECT)
             c.setPhysicsEngineParameter(
                 fixedTimeStep=PHYSICS_DT_S,
