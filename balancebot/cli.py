@@ -28,7 +28,7 @@ from balancebot.drivers.netft_emulator import emulate_netft
 from balancebot.drivers.xsens_emulator import emulate_xsens
 from balancebot.errors import BalancebotError
 from balancebot.faults_cli import faults
-from balancebot.profiles import load_robot, load_subject
+from balancebot.profiles import DEFAULT_SUBJECT, load_robot, load_subject
 from balancebot.reporting import report, stats
 
 
@@ -46,12 +46,17 @@ def cli() -> None:
 @click.option("--sim", "sim_bench", is_flag=True, help="Time the simulation (real-time factor).")
 @click.option("--json", "as_json", is_flag=True, help="Print one JSON object.")
 def bench(
-    robot_path: Path, subject_path: Path, strategy: str, ticks: int, sim_bench: bool, as_json: bool
+    robot_path: Path,
+    subject_path: Path | None,
+    strategy: str,
+    ticks: int,
+    sim_bench: bool,
+    as_json: bool,
 ) -> None:
     """Time the control tick (or the simulation) against its budget."""
     from balancebot.bench import bench_tick
 
-    robot, subject = load_robot(robot_path), load_subject(subject_path)
+    robot, subject = load_robot(robot_path), load_subject(subject_path or DEFAULT_SUBJECT)
     if sim_bench:
         from balancebot.sim.campaign import bench_sim
 
@@ -165,7 +170,7 @@ def sim(
 def run(
     robot_path: Path,
     strategy: str,
-    subject_path: Path,
+    subject_path: Path | None,
     duration_s: float,
     out_dir: Path | None,
     use_sim: bool,
@@ -176,6 +181,13 @@ def run(
     """Assist a person: the control loop on the robot, or with --sim on the simulated person."""
     if use_sim and dry_run:
         raise click.UsageError("choose one of --sim and --dry-run")
+    if subject_path is None:
+        if not (use_sim or dry_run):
+            raise click.UsageError(
+                "--subject is required on the robot: the person's own calibrated profile "
+                "(balancebot calibrate writes it)"
+            )
+        subject_path = DEFAULT_SUBJECT
     out_dir = out_dir or default_out("run")
     robot, subject = load_robot(robot_path), load_subject(subject_path)
     with _viewer() if viz else nullcontext() as viewer:

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import click
 
-from balancebot.profiles import DEFAULT_ROBOT, DEFAULT_SUBJECT
+from balancebot.profiles import DEFAULT_ROBOT
 
 robot_option = click.option(
     "--robot",
@@ -22,9 +22,9 @@ subject_option = click.option(
     "--subject",
     "subject_path",
     type=click.Path(path_type=Path, dir_okay=False),
-    default=DEFAULT_SUBJECT,
-    show_default="profiles/subjects/demo.toml",
-    help="Subject profile with a calibrated [dz].",
+    default=None,
+    help="Subject profile with a calibrated [dz]  [default in simulation, dry runs and the "
+    "benchmark: profiles/subjects/demo.toml; required on the robot].",
 )
 
 seed_option = click.option("--seed", default=0, show_default=True, help="Seed of the simulation.")

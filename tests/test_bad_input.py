@@ -11,7 +11,7 @@ import pytest
 
 from balancebot.cli import main
 from balancebot.errors import ProfileError
-from balancebot.profiles import load_subject
+from balancebot.profiles import DEFAULT_SUBJECT, load_subject
 
 SUBJECT = """id = "s1"
 mass = {mass}
@@ -142,10 +142,20 @@ def test_an_unreachable_robot_is_a_clear_error(tmp_path, monkeypatch, capsys):
     )  # fmt: skip
     code, text = cli(
         monkeypatch, capsys, "run", "--strategy", "mba", "--robot", str(robot),
-        "--duration", "1", "--out", str(tmp_path / "run"),
+        "--subject", str(DEFAULT_SUBJECT), "--duration", "1", "--out", str(tmp_path / "run"),
     )  # fmt: skip
     assert code == 2
     assert "error: " in text and "UR" in text  # no ur_rtde, or nothing at 127.0.0.1
+
+
+def test_the_robot_needs_the_persons_own_profile(tmp_path, monkeypatch, capsys):
+    code, text = cli(
+        monkeypatch, capsys, "run", "--strategy", "mba", "--out", str(tmp_path / "run"),
+    )  # fmt: skip
+    assert code == 2
+    assert "--subject is required on the robot" in text
+    assert "Traceback" not in text
+    assert not (tmp_path / "run").exists()
 
 
 @pytest.fixture
