@@ -110,10 +110,10 @@ def plot_trial(
     ax_path.legend(loc="best", fontsize="small")
     ax_path.grid(alpha=0.3)
     fig.suptitle(title)
-    return _save(fig, out_path)
+    return save_figure(fig, out_path)
 
 
-def _bracket(ax: Axes, x_a: float, x_b: float, y: float, tick: float, text: str) -> None:
+def draw_bracket(ax: Axes, x_a: float, x_b: float, y: float, tick: float, text: str) -> None:
     ax.plot([x_a, x_a, x_b, x_b], [y - tick, y, y, y - tick], color="k", lw=0.8)
     ax.text((x_a + x_b) / 2, y, text, ha="center", va="bottom")
 
@@ -147,14 +147,14 @@ def plot_index_boxes(
             if test.index == index and test.direction == direction and mark:
                 level += step
                 x_a, x_b = strategies.index(test.a) + 1, strategies.index(test.b) + 1
-                _bracket(ax, x_a, x_b, level, step / 4, mark)
+                draw_bracket(ax, x_a, x_b, level, step / 4, mark)
         ax.set_title(direction.upper())
         ax.grid(axis="y", alpha=0.3)
     axes[0].set_ylabel(INDEX_LABELS[index])
-    return _save(fig, out_path)
+    return save_figure(fig, out_path)
 
 
-def _save(fig: Figure, out_path: Path | str) -> Path:
+def save_figure(fig: Figure, out_path: Path | str) -> Path:
     path = Path(out_path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=110)

@@ -22,8 +22,8 @@ from matplotlib.figure import Figure
 from rich.markup import escape
 from rich.table import Table
 
-from balancebot.analysis.plots import _bracket, _save
-from balancebot.analysis.report import _markdown_table, _p
+from balancebot.analysis.plots import draw_bracket, save_figure
+from balancebot.analysis.report import format_p, markdown_table
 from balancebot.analysis.statistics import SignTest, sign_test, stars, strategy_order
 from balancebot.errors import BalancebotError
 from balancebot.recording import write_json_atomic
@@ -224,7 +224,7 @@ def _score_rows(q: Questionnaire) -> list[list[str]]:
 def _test_rows(tests: Sequence[StatementTest]) -> list[list[str]]:
     return [
         [t.statement, f"{t.a.upper()} vs {t.b.upper()}", str(t.test.n), str(t.test.n_plus),
-         str(t.test.n_minus), _p(t.test.p_value)]
+         str(t.test.n_minus), format_p(t.test.p_value)]
         for t in tests
     ]  # fmt: skip
 
@@ -240,7 +240,7 @@ def render_markdown(q: Questionnaire, tests: Sequence[StatementTest]) -> str:
     """``questionnaire.md``: median [quartiles] per statement and strategy, then the tests."""
     lines = [f"# Questionnaire ({q.path.name})", ""]
     header = ("Statement", *(s.upper() for s in q.strategies))
-    lines += _markdown_table(header, [_md_row(row) for row in _score_rows(q)])
+    lines += markdown_table(header, [_md_row(row) for row in _score_rows(q)])
     lines += [
         "",
         f"Median [first–third quartile] of the scores (1–{q.points}) of {len(q.subjects)} "
@@ -254,7 +254,7 @@ def render_markdown(q: Questionnaire, tests: Sequence[StatementTest]) -> str:
         "\\* p < 0.05, \\*\\* p < 0.01, \\*\\*\\* p < 0.001.",
         "",
     ]
-    lines += _markdown_table(TEST_HEADER, [_md_row(row) for row in _test_rows(tests)])
+    lines += markdown_table(TEST_HEADER, [_md_row(row) for row in _test_rows(tests)])
     return "\n".join(lines) + "\n"
 
 
@@ -292,7 +292,7 @@ def plot_statements(q: Questionnaire, tests: Sequence[StatementTest], out_path: 
             if t.statement == statement and mark:
                 level += 0.6
                 x_a, x_b = q.strategies.index(t.a) + 1, q.strategies.index(t.b) + 1
-                _bracket(ax, x_a, x_b, level, 0.15, mark)
+                draw_bracket(ax, x_a, x_b, level, 0.15, mark)
         ax.set_xticks(positions, [s.upper() for s in q.strategies])
         ax.set_title("\n".join(textwrap.wrap(statement, 32)), fontsize="medium")
         ax.grid(axis="y", alpha=0.3)
@@ -306,7 +306,7 @@ def plot_statements(q: Questionnaire, tests: Sequence[StatementTest], out_path: 
     for ax in axes[(n_rows - 1) * n_cols :]:
         ax.set_xlabel("strategy")
     fig.legend(handles, ["median", "mean", "answer"], loc="outside lower center", ncols=3)
-    return _save(fig, out_path)
+    return save_figure(fig, out_path)
 
 
 def write_questionnaire_report(q: Questionnaire, out_dir: Path | str) -> list[StatementTest]:

@@ -156,7 +156,7 @@ def _mean_std(stat: Mapping[str, float | None]) -> str:
     return f"{mean:.2f}" if std is None else f"{mean:.2f} ± {std:.2f}"
 
 
-def _p(p_value: float | None) -> str:
+def format_p(p_value: float | None) -> str:
     return "—" if p_value is None else f"{p_value:.4f} {stars(p_value)}".rstrip()
 
 
@@ -178,7 +178,7 @@ def _test_rows(summary: Mapping[str, object]) -> list[list[str]]:
             t["direction"].upper(),
             f"{t['a'].upper()} vs {t['b'].upper()}",
             str(t["n"]),
-            _p(t["p_value"]),
+            format_p(t["p_value"]),
         ]
         for t in summary["sign_tests"]
     ]
@@ -188,7 +188,7 @@ INDEX_HEADER = ("Strategy", "Direction", "Success", *(INDEX_LABELS[n] for n in I
 TEST_HEADER = ("Index", "Direction", "Strategies", "n", "p (sign test)")
 
 
-def _markdown_table(header: Sequence[str], rows: Sequence[Sequence[str]]) -> list[str]:
+def markdown_table(header: Sequence[str], rows: Sequence[Sequence[str]]) -> list[str]:
     lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     return lines + ["| " + " | ".join(row) + " |" for row in rows]
 
@@ -196,7 +196,7 @@ def _markdown_table(header: Sequence[str], rows: Sequence[Sequence[str]]) -> lis
 def render_markdown(summary: Mapping[str, object]) -> str:
     """``table.md``: indices as mean ± std per strategy and direction, then the sign tests."""
     lines = ["# Balance performance per strategy", ""]
-    lines += _markdown_table(INDEX_HEADER, _index_rows(summary))
+    lines += markdown_table(INDEX_HEADER, _index_rows(summary))
     lines += [
         "",
         "Mean ± standard deviation over the trials with a defined value; Δt_out only for",
@@ -208,7 +208,7 @@ def render_markdown(summary: Mapping[str, object]) -> str:
         "\\* p < 0.05, \\*\\* p < 0.01, \\*\\*\\* p < 0.001.",
         "",
     ]
-    lines += _markdown_table(TEST_HEADER, _test_rows(summary))
+    lines += markdown_table(TEST_HEADER, _test_rows(summary))
     return "\n".join(lines) + "\n"
 
 
