@@ -12,9 +12,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from balancebot.control.wholebody import WholeBody
+from balancebot.control.wrench import unloaded_reading_S
 from balancebot.interfaces import HumanSample, WrenchReading
 from balancebot.kinematic_robot import KinematicRobot
-from balancebot.loop import GRAVITY, ControlTick
+from balancebot.loop import ControlTick
 from balancebot.profiles import RobotProfile, SubjectProfile
 from balancebot.robot_model import URDF_PATH, base_q_for_handle
 
@@ -66,13 +67,14 @@ def bench_tick(
     arm_q = np.array(robot.ik.preferred_arm_q)
     q0 = np.r_[base_q_for_handle(np.array([0.3, -0.18]), arm_q), arm_q]
     sim_robot = KinematicRobot(q0, dt, wb.q_min, wb.q_max)
-    m_handle = robot.wrench.handle_mass
 
     def reading(t: float, k: int) -> WrenchReading:
+        """The handle's weight plus an 8 N, 0.5 Hz push along x_W at the sensor origin."""
         _, T_W_S = wb.fk(sim_robot.q)
-        R_S_W = T_W_S[:3, :3].T
-        f_W = np.array([8.0 * np.sin(2 * np.pi * 0.5 * t), 0.0, -m_handle * GRAVITY])
-        return WrenchReading(t=t, counter=k, wrench_S=np.concatenate([R_S_W @ f_W, np.zeros(3)]))
+        R_W_S = T_W_S[:3, :3]
+        push_S = R_W_S.T @ np.array([8.0 * np.sin(2 * np.pi * 0.5 * t), 0.0, 0.0])
+        wrench_S = unloaded_reading_S(R_W_S, robot.wrench) + np.r_[push_S, 0.0, 0.0, 0.0]
+        return WrenchReading(t=t, counter=k, wrench_S=wrench_S)
 
     rest = [reading(0.0, k) for k in range(robot.wrench.bias_samples)]  # sin(0) = 0: unloaded
     tick.start(sim_robot.read(), rest, 0.0)

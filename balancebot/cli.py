@@ -105,11 +105,15 @@ def sim(
     from rich.console import Console
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeElapsedColumn
 
-    from balancebot.analysis.report import render_table, results_from_logs, write_report
+    from balancebot.analysis.report import (
+        example_logs,
+        render_table,
+        results_from_logs,
+        write_report,
+    )
     from balancebot.sim.campaign import (
         CampaignConfig,
         campaign_config_dict,
-        example_logs,
         run_campaign,
     )
 
@@ -139,7 +143,7 @@ def sim(
         out_dir,
         results,
         {**campaign_config_dict(config, robot), "wall_s": output.wall_s},
-        example_logs(output.logs, names),
+        example_logs(output.logs),
     )
     console.print(render_table(summary))
     console.print(f"{len(output.logs)} trials in {output.wall_s:.0f} s; results in {out_dir}")
@@ -206,7 +210,7 @@ def run(
         )  # fmt: skip
         summary = run_trials(
             robot, body_gains_person(subject), subject, strategy,
-            lambda plant: RepeatingTrials(plant, _alternating()),
+            RepeatingTrials,
             out_dir / "log.csv", meta, seed, duration_s,
             observe=(lambda plant: viewer.callback(plant.person)) if viewer else None,
         )  # fmt: skip
@@ -224,12 +228,6 @@ def _viewer() -> Iterator[object]:
     with Viewer() as viewer:
         click.echo(f"live view: {viewer.web_url}")
         yield viewer
-
-
-def _alternating():
-    while True:
-        yield +1
-        yield -1
 
 
 @cli.group()

@@ -16,9 +16,9 @@ from contextlib import ExitStack, contextmanager
 from dataclasses import fields, is_dataclass
 
 import numpy as np
-from scipy.constants import g as GRAVITY
 
 from balancebot.clock import RealTimeClock
+from balancebot.control.wrench import unloaded_reading_S
 from balancebot.drivers.base import SummitBase
 from balancebot.drivers.kairos import KairosRobot
 from balancebot.drivers.netft import NetFTClient
@@ -63,9 +63,7 @@ def handle_weight_S(q: np.ndarray, wrench: WrenchSection) -> np.ndarray:
     """What an unloaded sensor reads at joint state ``q`` (9): the handle's weight in S,
     ``[f (N); τ (N·m)]`` with the moment about the sensor origin (mass and CoM from the profile).
     """
-    R_W_S = (T_W_base(q[:3]) @ T_B_ft_sensor(q[3:]))[:3, :3]
-    force_S = R_W_S.T @ np.array([0.0, 0.0, -wrench.handle_mass * GRAVITY])
-    return np.concatenate([force_S, np.cross(wrench.handle_com_S, force_S)])
+    return unloaded_reading_S((T_W_base(q[:3]) @ T_B_ft_sensor(q[3:]))[:3, :3], wrench)
 
 
 #: White noise of the emulated sensor [N ×3, N·m ×3]: a live sensor's counts change every

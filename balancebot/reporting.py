@@ -16,9 +16,9 @@ from pathlib import Path
 
 import click
 
-from balancebot.analysis.report import meta_path, read_meta, results_from_logs
-from balancebot.analysis.runlog import REQUIRED_COLUMNS, RunLogError, read_run_log
-from balancebot.analysis.trials import SegmentParams, find_trials
+from balancebot.analysis.report import example_logs, meta_path, results_from_logs
+from balancebot.analysis.runlog import REQUIRED_COLUMNS, RunLogError
+from balancebot.analysis.trials import SegmentParams
 from balancebot.errors import UsageError
 
 #: Where a directory's logs may be, relative to it, in search order.
@@ -73,16 +73,6 @@ def find_logs(inputs: Sequence[Path]) -> list[Path]:
                 log, "", f"no meta file: expected {log.stem}.meta.json or meta.json beside it"
             )
     return list(logs.values())
-
-
-def example_logs(logs: Sequence[Path]) -> dict[str, Path]:
-    """Per strategy, the first log holding a trial (for ``plots/example_<strategy>.png``)."""
-    found: dict[str, Path] = {}
-    for log in logs:
-        strategy = str(read_meta(log)["strategy"])
-        if strategy not in found and find_trials(read_run_log(log)):
-            found[strategy] = log
-    return found
 
 
 def _out_dir(inputs: Sequence[Path], out_dir: Path | None) -> Path:

@@ -78,6 +78,16 @@ def _subject_from_meta(meta: Mapping[str, object], path: Path) -> SubjectInfo:
         raise RunLogError(path, "", f"bad subject data in the meta file: {err}") from None
 
 
+def example_logs(logs: Sequence[Path]) -> dict[str, Path]:
+    """Per strategy, the first log holding a trial (for ``plots/example_<strategy>.png``)."""
+    found: dict[str, Path] = {}
+    for log in logs:
+        strategy = str(read_meta(log)["strategy"])
+        if strategy not in found and find_trials(read_run_log(log)):
+            found[strategy] = log
+    return found
+
+
 def results_from_logs(
     log_paths: Iterable[Path | str],
     subjects: Mapping[str, SubjectInfo] | None = None,

@@ -101,6 +101,13 @@ def smooth_deadband(vector: np.ndarray, threshold: float) -> np.ndarray:
     return np.zeros(vector.shape) if scale == 0.0 else vector * scale
 
 
+def unloaded_reading_S(R_W_S: np.ndarray, wrench: WrenchSection) -> np.ndarray:
+    """What the sensor reads with the handle unloaded at orientation ``R_W_S`` [N; N·m] in S:
+    ``f = R_W_Sᵀ·[0, 0, −m g]`` and ``τ = c_S × f`` (mass and CoM from the profile)."""
+    force_S = _rotate_back(R_W_S.tolist(), (0.0, 0.0, -wrench.handle_mass * GRAVITY))
+    return np.array(force_S + _cross(wrench.handle_com_S, force_S))
+
+
 class WrenchProcessor:
     """Bias, gravity compensation, filter and deadband of the handle F/T sensor (see module)."""
 
@@ -127,8 +134,7 @@ class WrenchProcessor:
 
     def gravity_S(self, R_W_S: np.ndarray) -> np.ndarray:
         """The unloaded handle's reading [N; N·m] in S at orientation ``R_W_S``."""
-        force_S, torque_S = self._gravity_S(R_W_S.tolist())
-        return np.array(force_S + torque_S)
+        return unloaded_reading_S(R_W_S, self._section)
 
     def _gravity_S(self, R_W_S: Rows3) -> tuple[Vec3, Vec3]:
         """Force ``R_W_Sᵀ·weight_W`` and its moment ``c_S × force`` on plain floats."""

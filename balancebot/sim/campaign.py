@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import functools
 import time
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
 from contextlib import ExitStack
 from dataclasses import asdict, dataclass, field
@@ -101,21 +101,13 @@ def calibrate(vs: VirtualSubject, robot: RobotProfile, seed: int) -> SubjectProf
 
 
 class TrialDriver:
-    """Starts the person's trials one after another and says when the last one has ended."""
+    """Starts one trial toward ``direction`` (+1 FWD, −1 BWD) and logs the person's truth."""
 
-    def __init__(self, plant: Plant, directions: Iterator[int]):
+    def __init__(self, plant: Plant, direction: int):
         self.plant = plant
-        self._directions = directions
         self._ended_at: float | None = None
         self._n_events = 0
-        self._next()
-
-    def _next(self) -> None:
-        direction = next(self._directions, None)
-        if direction is None:
-            self._ended_at = self._ended_at or self.plant.t
-        else:
-            self.plant.behaviour.start_trial(direction, self.plant.t)
+        plant.behaviour.start_trial(direction, plant.t)
 
     def done(self) -> bool:
         """The trial's outcome (re-entry or step) is SETTLE_S old: the log has what it needs."""
@@ -139,12 +131,18 @@ class TrialDriver:
 
 
 class RepeatingTrials(TrialDriver):
-    """For ``run --sim``: trial after trial, alternating direction, until the duration ends."""
+    """For ``run --sim``: trial after trial, alternating forward and backward, until the
+    session's duration ends."""
+
+    def __init__(self, plant: Plant):
+        super().__init__(plant, +1)
+        self._direction = +1
 
     def done(self) -> bool:
         b = self.plant.behaviour
         if b.outcome is not None and b.state == "rest":
-            self._next()
+            self._direction = -self._direction
+            b.start_trial(self._direction, self.plant.t)
         return False
 
 
@@ -209,7 +207,7 @@ def _run_trial_task(
     )  # fmt: skip
     run_trials(
         robot, vs.person, subject, task.strategy,
-        lambda plant: TrialDriver(plant, iter([DIRECTIONS[task.direction]])),
+        lambda plant: TrialDriver(plant, DIRECTIONS[task.direction]),
         task.log_path, meta, task.seed, TRIAL_TIMEOUT_S, observe,
     )  # fmt: skip
     return task.log_path
@@ -283,16 +281,6 @@ def campaign_config_dict(config: CampaignConfig, robot: RobotProfile) -> dict:
             "lateral_dz_frac": LATERAL_DZ_FRAC}  # fmt: skip
 
 
-def example_logs(logs: Sequence[Path], strategies: Sequence[str]) -> dict[str, Path]:
-    """One log per strategy for the example figure: the first subject's first trial."""
-    found: dict[str, Path] = {}
-    for log in logs:
-        strategy = log.stem.split("_")[1]
-        if strategy in strategies and strategy not in found:
-            found[strategy] = log
-    return found
-
-
 def bench_sim(robot: RobotProfile, sim_s: float = 12.0, strategy: str = "mba") -> dict:
     """Real-time factor of one worker: a forward trial of the first virtual subject."""
     config = CampaignConfig(subjects=1, trials=1, strategies=(strategy,))
@@ -304,7 +292,7 @@ def bench_sim(robot: RobotProfile, sim_s: float = 12.0, strategy: str = "mba") -
         t0 = time.perf_counter()
         summary = run_trials(
             robot, vs.person, subject, strategy,
-            lambda plant: RepeatingTrials(plant, iter([+1, -1] * 100)),
+            RepeatingTrials,
             Path(tmp) / "log.csv", subject_meta(subject, strategy, 1), seed=1, duration_s=sim_s,
         )  # fmt: skip
         wall_s = time.perf_counter() - t0

@@ -401,7 +401,7 @@ class _FaultTrials(TrialDriver):
     """A trial driver whose log rows also carry the true hand force and the inject events."""
 
     def __init__(self, plant: Plant, injection: Injection | None):
-        super().__init__(plant, iter([+1]))
+        super().__init__(plant, +1)
         self._injection = injection
 
     def extra(self) -> dict[str, object]:
