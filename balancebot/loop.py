@@ -40,11 +40,10 @@ from balancebot.interfaces import (
     WrenchReading,
     WrenchSource,
 )
+from balancebot.physics import GRAVITY_M_S2 as GRAVITY
 from balancebot.profiles import RobotProfile, SubjectProfile
 from balancebot.recording import RunLog
 from balancebot.robot_model import T_S_HANDLE
-
-GRAVITY = 9.81  # m/s²
 
 
 @dataclass(frozen=True)

@@ -211,7 +211,8 @@ class SubjectProfile(_Section):
             if worst > 1e-3:
                 raise ValueError(
                     f"dz.polygon: the deadband zone reaches {100 * worst:.1f} cm outside the "
-                    "support polygon of the feet (foot_length, foot_width, stance_width)"
+                    "support polygon of the feet (foot_length, foot_width, stance_width, "
+                    "heel_offset_frac)"
                 )
         return self
 

@@ -8,16 +8,34 @@ from contextlib import contextmanager
 
 import numpy as np
 import pytest
+import tomli_w
 
 from balancebot import run_hardware as run_module
 from balancebot.analysis.runlog import read_run_log
 from balancebot.errors import UsageError
 from balancebot.hardware import dry_run_roles
-from balancebot.profiles import DEFAULT_ROBOT, DEFAULT_SUBJECT, load_subject, write_subject
+from balancebot.profiles import (
+    DEFAULT_ROBOT,
+    DEFAULT_SUBJECT,
+    load_robot,
+    load_subject,
+    write_subject,
+)
 from balancebot.recording import LOG_COLUMNS
 from balancebot.run_hardware import run_hardware
 
 DURATION_S = 3.0
+
+
+def real_time_robot(tmp_path):
+    """The default robot profile with a 0.2 s F/T stale bound: the emulators are threads of
+    this process sharing two cores with the other test worker, so a 20 ms silence can be the
+    scheduler's, not the stream's (the watchdog's own bound is tested in test_watchdogs)."""
+    robot = load_robot(DEFAULT_ROBOT)
+    safety = robot.safety.model_copy(update={"ft_stale_s": 0.2})
+    path = tmp_path / "robot.toml"
+    path.write_text(tomli_w.dumps(robot.model_copy(update={"safety": safety}).model_dump()))
+    return path
 
 
 def test_dry_run_logs_at_the_control_rate_and_ends_at_rest(tmp_path, monkeypatch, capsys):
@@ -31,7 +49,7 @@ def test_dry_run_logs_at_the_control_rate_and_ends_at_rest(tmp_path, monkeypatch
 
     monkeypatch.setattr(run_module, "dry_run_roles", recording_roles)
     out = tmp_path / "run"
-    summary = run_hardware(DEFAULT_ROBOT, DEFAULT_SUBJECT, "mba", DURATION_S, out, dry_run=True)
+    summary = run_hardware(real_time_robot(tmp_path), DEFAULT_SUBJECT, "mba", DURATION_S, out, True)
 
     log = read_run_log(out / "log.csv", required=LOG_COLUMNS)
     assert len(log) == summary.ticks

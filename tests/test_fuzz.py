@@ -247,7 +247,12 @@ def test_a_subject_field_with_a_random_value_loads_or_is_named(tmp_path: Path, p
     try:
         load_subject(file)
     except ProfileError as err:
-        assert err.field.startswith(".".join(path)), (err.field, path)
+        # a feet dimension that leaves the DZ outside the support polygon fails the cross-field
+        # check, which names the polygon and lists the feet fields in its problem
+        named = err.field.startswith(".".join(path)) or (
+            err.field == "dz.polygon" and path[-1] in err.problem
+        )
+        assert named, (err.field, err.problem, path)
         assert err.problem and str(file) in str(err)
 
 

@@ -272,6 +272,9 @@ def fake_drivers(monkeypatch):
     return rtde, ros
 
 
+REAL_TIME_TEST_FT_STALE_S = 0.2  # s, see loopback_profile
+
+
 def loopback_profile(wrench: str, netft_port: int) -> RobotProfile:
     drivers = ROBOT.drivers.model_copy(
         update={
@@ -284,7 +287,11 @@ def loopback_profile(wrench: str, netft_port: int) -> RobotProfile:
             "base": ROBOT.drivers.base.model_copy(update={"host": LOOPBACK}),
         }
     )
-    return ROBOT.model_copy(update={"drivers": drivers})
+    # The emulators are threads of this process sharing two cores with the other test worker:
+    # a 20 ms F/T silence can be the scheduler's, not the stream's. The watchdog's own bound is
+    # tested with a stepped clock in test_watchdogs.
+    safety = ROBOT.safety.model_copy(update={"ft_stale_s": REAL_TIME_TEST_FT_STALE_S})
+    return ROBOT.model_copy(update={"drivers": drivers, "safety": safety})
 
 
 def test_ur_flange_roles_pass_the_checks_and_stop_the_robot_on_exit(fake_drivers):

@@ -14,7 +14,8 @@ from balancebot.drivers.xsens_emulator import SyntheticPerson
 from balancebot.hardware import DRY_RUN_HANDLE_XY_W, Q_MAX, Q_MIN, handle_weight_S
 from balancebot.interfaces import HumanSample, WrenchReading
 from balancebot.kinematic_robot import KinematicRobot
-from balancebot.loop import GRAVITY, ControlTick, LoopSummary, Roles, run_loop
+from balancebot.loop import ControlTick, LoopSummary, Roles, run_loop
+from balancebot.physics import GRAVITY_M_S2 as GRAVITY
 from balancebot.profiles import load_robot, load_subject
 from balancebot.recording import LOG_COLUMNS, RunLog
 from balancebot.robot_model import (

@@ -9,11 +9,11 @@ import pinocchio
 import pytest
 from hypothesis import given
 from hypothesis import strategies as st
-from scipy.constants import g as GRAVITY
 
 from balancebot.control.wrench import WrenchProcessor, smooth_deadband
 from balancebot.errors import DriverError
 from balancebot.interfaces import WrenchReading
+from balancebot.physics import GRAVITY_M_S2 as GRAVITY
 from balancebot.profiles import WrenchSection
 
 DT = 0.002

@@ -30,9 +30,9 @@ from balancebot.balance.feet import (
 from balancebot.balance.geometry import ConvexPolygon
 from balancebot.errors import UsageError
 from balancebot.interfaces import BalanceState, DzState, HumanSample
+from balancebot.physics import GRAVITY_M_S2 as G
 from balancebot.profiles import BalanceSection, SubjectProfile
 
-G = 9.81  # m/s²
 MIN_PENDULUM_M = 0.2  # m, floor on the XCoM pendulum length l (guards against bad CoM heights)
 VEL_FILTER_TAU_S = 0.03  # s, low-pass time constant of the finite-difference CoM velocity
 FEET_MOVE_TOL = 2e-4  # m (ankle x, y) and unitless (foot x axis x, y): below it, same feet

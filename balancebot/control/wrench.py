@@ -24,10 +24,10 @@ import operator
 from collections.abc import Sequence
 
 import numpy as np
-from scipy.constants import g as GRAVITY
 
 from balancebot.errors import DriverError
 from balancebot.interfaces import WrenchReading
+from balancebot.physics import GRAVITY_M_S2 as GRAVITY
 from balancebot.profiles import WrenchSection
 
 Vec3 = tuple[float, float, float]

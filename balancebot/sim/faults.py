@@ -36,7 +36,8 @@ from balancebot.analysis.runlog import read_run_log
 from balancebot.control.strategies import STRATEGIES
 from balancebot.errors import DriverError, UsageError
 from balancebot.interfaces import HumanSample, RobotState, WrenchReading
-from balancebot.loop import GRAVITY, ControlTick, LoopSummary, Roles
+from balancebot.loop import ControlTick, LoopSummary, Roles
+from balancebot.physics import GRAVITY_M_S2 as GRAVITY
 from balancebot.profiles import RobotProfile, SubjectProfile
 from balancebot.robot_model import URDF_PATH, base_q_for_handle
 from balancebot.session import run_session

@@ -24,13 +24,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from balancebot.physics import GRAVITY_M_S2 as G
 from balancebot.profiles import SubjectProfile
 from balancebot.sim.anthropometry import DELEVA, SagittalBody, sagittal_body
 from balancebot.sim.behaviour import BehaviourParams, BodyView, Limits, PersonCommand
 from balancebot.sim.bullet import BulletClient
 from balancebot.sim.bullet import pybullet as pb
-
-G = 9.81  # m/s²
 
 
 @dataclass(frozen=True)

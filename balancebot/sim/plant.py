@@ -23,6 +23,7 @@ import numpy as np
 from scipy.optimize import least_squares
 
 from balancebot.interfaces import HumanSample, RobotState, WrenchReading
+from balancebot.physics import GRAVITY_M_S2 as G
 from balancebot.profiles import RobotProfile, SubjectProfile
 from balancebot.robot_model import (
     JOINT_NAMES,
@@ -33,7 +34,7 @@ from balancebot.robot_model import (
 from balancebot.sim.behaviour import Behaviour, PersonCommand
 from balancebot.sim.bullet import BulletClient, c_stdout_silenced
 from balancebot.sim.bullet import pybullet as pb
-from balancebot.sim.person import G, Person, PersonParams
+from balancebot.sim.person import Person, PersonParams
 
 PHYSICS_DT_S = 0.001  # 1 kHz physics
 SENSOR_LINK = "ft_sensor"
