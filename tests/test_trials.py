@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from balancebot.analysis.runlog import RunLogError, read_run_log
-from balancebot.analysis.trials import SegmentParams, event_rows, find_trials
+from balancebot.analysis.trials import SegmentParams, event_rows, find_trials, log_trials
 from balancebot.recording import LOG_COLUMNS, RunLog
 
 DT = 0.01  # s, 100 Hz keeps the logs small
@@ -26,12 +26,13 @@ def synthetic_log(
     knots: Sequence[tuple[float, float]],
     steps_s: Sequence[float] = (),
     wiggle: Callable[[np.ndarray], np.ndarray] | None = None,
+    stop_s: float = np.inf,
 ) -> Path:
     """A simulation-like log whose CoP x follows the (t [s], x [m]) ``knots`` (+ ``wiggle``).
 
     The DZ is [BWD_X, FWD_X]; dz_state, dist_out, the human force, the hand and an elbow
     angle follow from the CoP; ``step`` events at ``steps_s``; exit/reentry events as the
-    simulator writes them.
+    simulator writes them; the loop's mode is ``stop`` from ``stop_s`` on.
     """
     t = np.arange(0.0, knots[-1][0] + DT / 2, DT)
     x = np.interp(t, *zip(*knots, strict=True)) + (wiggle(t) if wiggle else 0.0)
@@ -51,7 +52,7 @@ def synthetic_log(
                     "dist_out": dist[k], "fresh": 1, "f_x": f_x, "f_y": 0.5, "f_z": 0.4 * abs(f_x),
                     "ee_x": 0.35 + 0.5 * x[k], "ee_y": 0.0, "ee_z": 1.0 - 0.2 * x[k],
                     "ref_x": 0.35, "ref_y": 0.0, "ref_z": 1.0, "elbow_rad": 1.4 - 2.0 * x[k],
-                    "mode": "run", "true_cop_x": 1.1 * x[k],
+                    "mode": "stop" if t[k] >= stop_s else "run", "true_cop_x": 1.1 * x[k],
                     "person": "fall" if out[k] else "quiet",
                     "fault": ";".join(events + (["step"] if k in step_rows else [])),
                 }
@@ -193,3 +194,25 @@ def test_a_fall_again_within_the_settle_time_fails_the_trial(tmp_path: Path) -> 
     recovered = [*again[:-1], (6.3, FWD_X + 0.01), (6.8, 0.0)]
     log = read_run_log(synthetic_log(tmp_path / "twice.csv", recovered))
     assert [tr.outcome for tr in find_trials(log)] == ["reentry", "reentry"]
+
+
+def test_the_loops_stop_ends_the_trials(tmp_path: Path) -> None:
+    """A step while the robot brakes at the session's end (after a re-entry) is no trial; a
+    trial still outside when the stop begins fails there, at the stop's first row."""
+    stepped = [*FWD_KNOTS, (7.5, FWD_X + 0.03)]
+    path = synthetic_log(tmp_path / "end.csv", stepped, steps_s=[7.5], stop_s=7.2)
+    (trial,) = find_trials(read_run_log(path))
+    assert trial.outcome == "reentry" and trial.t_end_s == pytest.approx(5.51)
+    path = synthetic_log(tmp_path / "cut.csv", FWD_KNOTS, stop_s=5.0)
+    (trial,) = find_trials(read_run_log(path))
+    assert trial.outcome == "log_end" and trial.t_end_s == pytest.approx(4.99)
+
+
+def test_a_campaign_log_holds_one_trial(tmp_path: Path) -> None:
+    """Out, back, out again and back: two trials in a session's log, one in a campaign trial's
+    (its meta names the trial), the first."""
+    twice = [*FWD_KNOTS[:5], (6.0, FWD_X - 0.01), (6.5, FWD_X + 0.02), (7.0, FWD_X - 0.02)]
+    log = read_run_log(synthetic_log(tmp_path / "twice.csv", twice))
+    assert len(log_trials(log, {"subject": "S01"})) == 2
+    (trial,) = log_trials(log, {"subject": "S01", "trial": 3})
+    assert trial == find_trials(log)[0]

@@ -30,7 +30,7 @@ from balancebot.analysis.statistics import (
     stars,
     summarize_results,
 )
-from balancebot.analysis.trials import DIRECTIONS, SegmentParams, find_trials
+from balancebot.analysis.trials import DIRECTIONS, SegmentParams, find_trials, log_trials
 from balancebot.recording import write_json_atomic
 
 TRIAL_COLUMNS: tuple[str, ...] = tuple(f.name for f in fields(TrialResult))
@@ -112,7 +112,7 @@ def results_from_logs(
         else:
             subject = _subject_from_meta(meta, where)
         log = read_run_log(log_path)
-        for trial in find_trials(log, params):
+        for trial in log_trials(log, meta, params):
             number = counts[subject_id, strategy] = counts.get((subject_id, strategy), 0) + 1
             results.append(trial_result(log, trial, subject, strategy, number))
     return results

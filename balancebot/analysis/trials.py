@@ -4,7 +4,11 @@ A trial starts at the exit, the first tick with ``dz_state`` ≠ 0 (border {1} o
 and ends at the re-entry (the next tick with ``dz_state`` = 0, a success) or at a ``step``
 event in the ``fault`` column (a failure). A re-entry that a new exit ending in a step follows
 within ``settle_s`` is no recovery: both out periods are one failed trial. A log that ends with
-the CoP still outside ends a failed trial too (no re-entry was observed). The direction is
+the CoP still outside ends a failed trial too (no re-entry was observed). The rows from the
+loop's stop on (``mode`` = ``stop``: the end of the session, or a fault that ends it) belong to
+no trial: the robot is braking to rest, not assisting, and what the person does then is not an
+outcome of the strategy; a trial still open when the stop begins ends there, failed. The
+direction is
 ``fwd`` when the CoP left across the +x side of the DZ: over the approach and the out period,
 ``dist_out`` grows with ``cop_x``.
 """
@@ -12,6 +16,7 @@ the CoP still outside ends a failed trial too (no re-entry was observed). The di
 from __future__ import annotations
 
 import re
+from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Literal
 
@@ -23,6 +28,7 @@ Direction = Literal["fwd", "bwd"]
 Outcome = Literal["reentry", "step", "log_end"]
 DIRECTIONS: tuple[Direction, Direction] = ("fwd", "bwd")
 STEP_EVENT = "step"
+STOP_MODE = "stop"
 
 
 @dataclass(frozen=True)
@@ -115,6 +121,14 @@ def _direction(log: RunLogData, start: int, stop: int, lookback_s: float) -> Dir
     return "fwd" if cop_x[start] > np.nanmedian(cop_x[inside]) else "bwd"
 
 
+def assisted_rows(log: RunLogData) -> int:
+    """Rows before the loop's stop (the first ``mode`` = ``stop`` row; all rows without one)."""
+    if "mode" not in log:
+        return len(log)
+    stop = np.flatnonzero(log["mode"] == STOP_MODE)
+    return int(stop[0]) if stop.size else len(log)
+
+
 def find_trials(log: RunLogData, params: SegmentParams | None = None) -> list[Trial]:
     """The trials in ``log``, in time order (see the module docstring and :class:`SegmentParams`).
 
@@ -123,8 +137,9 @@ def find_trials(log: RunLogData, params: SegmentParams | None = None) -> list[Tr
     that comes within ``merge_gap_s`` of a re-entry still fails that trial.
     """
     params = params or SegmentParams()
-    t, dz, dist = log["t"], log["dz_state"], log["dist_out"]
-    steps = event_rows(log["fault"], STEP_EVENT)
+    n = assisted_rows(log)
+    t, dz, dist = log["t"][:n], log["dz_state"][:n], log["dist_out"][:n]
+    steps = event_rows(log["fault"][:n], STEP_EVENT)
     out = (np.isfinite(dz) & (dz != 0)) | steps
     trials: list[Trial] = []
     periods = _merge(_merge(_runs(out), t, params.merge_gap_s), t, params.settle_s, steps)
@@ -132,7 +147,7 @@ def find_trials(log: RunLogData, params: SegmentParams | None = None) -> list[Tr
         step_at = np.flatnonzero(steps[start:end])
         if step_at.size:
             last, outcome = start + int(step_at[0]), "step"
-        elif end < len(t):
+        elif end < n:
             last, outcome = end, "reentry"
         else:
             last, outcome = end - 1, "log_end"
@@ -154,3 +169,14 @@ def find_trials(log: RunLogData, params: SegmentParams | None = None) -> list[Tr
             )
         )
     return trials
+
+
+def log_trials(
+    log: RunLogData, meta: Mapping[str, object], params: SegmentParams | None = None
+) -> list[Trial]:
+    """The trials of a recorded session. A log of one provoked loss of balance (a campaign
+    trial: its meta names the ``trial``) holds that one, its first; a later out period is the
+    aftermath of the same loss of balance (a sway back across the border after the return),
+    not a new trial."""
+    trials = find_trials(log, params)
+    return trials[:1] if "trial" in meta else trials

@@ -27,7 +27,7 @@ from pydantic import ValidationError
 
 from balancebot.analysis.indices import SubjectInfo, TrialResult, trial_result
 from balancebot.analysis.runlog import read_run_log
-from balancebot.analysis.trials import SegmentParams, find_trials
+from balancebot.analysis.trials import SegmentParams, log_trials
 from balancebot.balance.calibration import CalibrationRecorder
 from balancebot.control.strategies import STRATEGIES
 from balancebot.errors import UsageError
@@ -96,8 +96,8 @@ class TrialJob:
 
 @dataclass(frozen=True)
 class TrialOutput:
-    """What a trial task returns: the trials found in its log (numbered from 1 within it) and,
-    when kept, the log and meta files as ``(file name, bytes)``."""
+    """What a trial task returns: the trial found in its log (none if the person never left the
+    DZ) and, when kept, the log and meta files as ``(file name, bytes)``."""
 
     task: TrialTask
     results: tuple[TrialResult, ...]
@@ -280,7 +280,7 @@ def run_trial_job(job: TrialJob, observe: Callable[[Plant], Observer] | None = N
         info = SubjectInfo(subject.id, subject.sex, subject.mass, subject.height)
         results = tuple(
             trial_result(log, trial, info, task.strategy, k)
-            for k, trial in enumerate(find_trials(log), start=1)
+            for k, trial in enumerate(log_trials(log, meta), start=1)
         )
         files = tuple((p.name, p.read_bytes()) for p in sorted(Path(tmp).iterdir()))
     return TrialOutput(task, results, files if job.keep_log else ())
