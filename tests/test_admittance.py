@@ -10,7 +10,7 @@ import pytest
 import scipy.linalg
 
 from balancebot.control.admittance import Admittance, Bounds, Measured, zoh_gains
-from balancebot.interfaces import Setpoint
+from balancebot.core.interfaces import Setpoint
 
 DT = 0.002
 M_P = np.array([10.0, 8.0, 12.0, 1.0, 0.8, 1.2])

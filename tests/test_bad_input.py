@@ -1,4 +1,4 @@
-"""Bad input through the real console entry point (``balancebot.cli:main``): one clear line,
+"""Bad input through the real console entry point (``balancebot.cli.app:main``): one clear line,
 a non-zero exit status, no stack trace (DESIGN §6)."""
 
 from __future__ import annotations
@@ -9,9 +9,9 @@ from pathlib import Path
 
 import pytest
 
-from balancebot.cli import main
-from balancebot.errors import ProfileError
-from balancebot.profiles import DEFAULT_SUBJECT, load_subject
+from balancebot.cli.app import main
+from balancebot.core.errors import ProfileError
+from balancebot.core.profiles import DEFAULT_SUBJECT, load_subject
 
 SUBJECT = """id = "s1"
 mass = {mass}

@@ -9,11 +9,11 @@ import time
 import numpy as np
 import pytest
 
+from balancebot.core.errors import DriverError
+from balancebot.core.profiles import BaseEndpoint, load_robot
 from balancebot.drivers import base
 from balancebot.drivers.base import SummitBase, odometry_from_message, twist_message
-from balancebot.drivers.rosbridge_emulator import RosbridgeEmulator
-from balancebot.errors import DriverError
-from balancebot.profiles import BaseEndpoint, load_robot
+from balancebot.drivers.emulators.rosbridge import RosbridgeEmulator
 
 ENDPOINT = BaseEndpoint(host="127.0.0.1", port=9090)
 CMD, ODOM = ENDPOINT.cmd_topic, ENDPOINT.odom_topic
@@ -261,7 +261,7 @@ def test_the_emulator_queues_and_bursts_like_roslibpy():
 
 @pytest.mark.hardware
 def test_real_base_reports_odometry_and_accepts_a_zero_twist():
-    from balancebot.profiles import load_robot
+    from balancebot.core.profiles import load_robot
 
     with SummitBase(load_robot().drivers.base) as summit:
         summit.command(0.0, 0.0, 0.0)

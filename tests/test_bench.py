@@ -7,8 +7,8 @@ import subprocess
 
 from click.testing import CliRunner
 
-from balancebot.cli import cli
-from balancebot.sim.faults import balancebot_command
+from balancebot.cli.app import cli
+from balancebot.experiment.sigkill import balancebot_command
 
 
 def _bench_json(*args: str) -> dict:

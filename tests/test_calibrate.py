@@ -12,12 +12,12 @@ import pytest
 import tomli_w
 from click.testing import CliRunner
 
-from balancebot import calibrate as calibrate_module
-from balancebot.balance.geometry import signed_distance
-from balancebot.calibrate import calibrate
-from balancebot.drivers.xsens_emulator import SyntheticPerson, XsensEmulator
-from balancebot.errors import DriverError
-from balancebot.profiles import load_robot, load_subject
+from balancebot.cli import calibrate as calibrate_module
+from balancebot.cli.calibrate import calibrate
+from balancebot.core.errors import DriverError
+from balancebot.core.geometry import signed_distance
+from balancebot.core.profiles import load_robot, load_subject
+from balancebot.drivers.emulators.xsens import SyntheticPerson, XsensEmulator
 
 LOOPBACK, OTHER_LOOPBACK = "127.0.0.1", "127.0.0.2"
 PERSON = SyntheticPerson("sway")  # CoP 10 cm forward, 5 cm backward, 8 cm to either side

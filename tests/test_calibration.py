@@ -8,11 +8,11 @@ import numpy as np
 import pytest
 
 from balancebot.balance.calibration import CalibrationRecorder, deadband_zone
-from balancebot.balance.feet import nominal_support_F
-from balancebot.balance.geometry import is_convex_ccw, signed_distance
-from balancebot.errors import UsageError
-from balancebot.interfaces import HumanSample
-from balancebot.profiles import DzSection, SubjectProfile, load_subject, write_subject
+from balancebot.core.errors import UsageError
+from balancebot.core.feet import nominal_support_F
+from balancebot.core.geometry import is_convex_ccw, signed_distance
+from balancebot.core.interfaces import HumanSample
+from balancebot.core.profiles import DzSection, SubjectProfile, load_subject, write_subject
 
 FORWARD, BACKWARD, LATERAL = 0.08, 0.04, 0.06  # m, the known extremes in F
 SUBJECT = SubjectProfile(

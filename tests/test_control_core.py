@@ -16,13 +16,13 @@ import numpy as np
 import pytest
 
 from balancebot.balance.registration import IDENTITY
-from balancebot.bench import synthetic_sample
 from balancebot.control.wrench import unloaded_reading_S
-from balancebot.interfaces import WrenchReading
-from balancebot.kinematic_robot import KinematicRobot
-from balancebot.loop import ControlTick, TickResult
-from balancebot.profiles import DEFAULT_SUBJECT, load_robot, load_subject
-from balancebot.robot_model import URDF_PATH, base_q_for_handle
+from balancebot.core.interfaces import WrenchReading
+from balancebot.core.profiles import DEFAULT_SUBJECT, load_robot, load_subject
+from balancebot.experiment.bench import synthetic_sample
+from balancebot.robot.model import URDF_PATH, base_q_for_handle
+from balancebot.runtime.kinematic_robot import KinematicRobot
+from balancebot.runtime.loop import ControlTick, TickResult
 
 ROBOT = load_robot()
 SUBJECT = load_subject(DEFAULT_SUBJECT)

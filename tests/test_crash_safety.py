@@ -8,8 +8,9 @@ import subprocess
 
 import pytest
 
-from balancebot.profiles import load_robot
-from balancebot.sim.faults import FLUSH_PERIOD_S, balancebot_command, sigkill_run
+from balancebot.core.profiles import load_robot
+from balancebot.experiment.faults import FLUSH_PERIOD_S
+from balancebot.experiment.sigkill import balancebot_command, sigkill_run
 
 DT = load_robot().control.dt
 
@@ -47,7 +48,7 @@ def test_the_reader_leaves_out_a_last_write_the_kill_cut(tmp_path):
     """Linux ends a write early when SIGKILL arrives during the copy: the file may end in an
     unterminated line; every terminated line is read, the cut one is not."""
     from balancebot.analysis.runlog import read_run_log
-    from balancebot.recording import LOG_COLUMNS, RunLog
+    from balancebot.runtime.recording import LOG_COLUMNS, RunLog
 
     path = tmp_path / "log.csv"
     with RunLog(path, LOG_COLUMNS) as log:

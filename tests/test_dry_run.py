@@ -9,19 +9,19 @@ from contextlib import contextmanager
 import numpy as np
 import pytest
 
-from balancebot import run_hardware as run_module
 from balancebot.analysis.runlog import read_run_log
-from balancebot.errors import UsageError
-from balancebot.hardware import dry_run_roles
-from balancebot.profiles import (
+from balancebot.cli import run as run_module
+from balancebot.cli.run import DRY_RUN_FT_STALE_S, run_hardware
+from balancebot.core.errors import UsageError
+from balancebot.core.profiles import (
     DEFAULT_ROBOT,
     DEFAULT_SUBJECT,
     load_robot,
     load_subject,
     write_subject,
 )
-from balancebot.recording import LOG_COLUMNS
-from balancebot.run_hardware import DRY_RUN_FT_STALE_S, run_hardware
+from balancebot.runtime.hardware import dry_run_roles
+from balancebot.runtime.recording import LOG_COLUMNS
 
 DURATION_S = 3.0
 
@@ -93,8 +93,8 @@ def test_an_unknown_strategy_is_refused(tmp_path):
 
 def test_a_refused_registration_exits_non_zero_with_the_reason(tmp_path, monkeypatch, capsys):
     """The loop refuses to run on a bad fit: `run` says so in one line and does not succeed."""
-    from balancebot.cli import main
-    from balancebot.loop import ControlTick
+    from balancebot.cli.app import main
+    from balancebot.runtime.loop import ControlTick
 
     monkeypatch.setattr(
         ControlTick, "_finish_registration",

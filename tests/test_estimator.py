@@ -8,12 +8,12 @@ import numpy as np
 import pytest
 
 from balancebot.balance.estimator import EDGE_SWITCH_M, BalanceEstimator
-from balancebot.balance.feet import T_W_F, nominal_support_F, support_polygon_W
-from balancebot.balance.geometry import ConvexPolygon, is_convex_ccw, signed_distance
 from balancebot.control.strategies import inward_normal
-from balancebot.errors import UsageError
-from balancebot.interfaces import DzState, HumanSample
-from balancebot.profiles import BalanceSection, DzSection, SubjectProfile
+from balancebot.core.errors import UsageError
+from balancebot.core.feet import T_W_F, nominal_support_F, support_polygon_W
+from balancebot.core.geometry import ConvexPolygon, is_convex_ccw, signed_distance
+from balancebot.core.interfaces import DzState, HumanSample
+from balancebot.core.profiles import BalanceSection, DzSection, SubjectProfile
 
 # A non-axis-aligned convex hexagon in the feet frame [m], ccw; edge i runs DZ_F[i] → DZ_F[i+1].
 DZ_F = [(-0.04, -0.06), (0.03, -0.09), (0.09, -0.02), (0.07, 0.07), (-0.02, 0.08), (-0.05, 0.01)]

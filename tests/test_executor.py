@@ -17,11 +17,11 @@ from click.testing import CliRunner
 from distributed import Client, LocalCluster
 
 from balancebot.analysis.report import results_from_logs, write_trials_csv
-from balancebot.cli import cli
-from balancebot.errors import UsageError
-from balancebot.profiles import load_robot
-from balancebot.sim.campaign import CampaignConfig, CampaignOutput, plan_trials, run_campaign
-from balancebot.sim.executor import DaskCluster, Executor, LocalPool, run_ordered
+from balancebot.cli.app import cli
+from balancebot.core.errors import UsageError
+from balancebot.core.profiles import load_robot
+from balancebot.experiment.campaign import CampaignConfig, CampaignOutput, plan_trials, run_campaign
+from balancebot.experiment.executor import DaskCluster, Executor, LocalPool, run_ordered
 
 ROBOT = load_robot()
 CONFIG = CampaignConfig(subjects=1, trials=3, strategies=("mba",), seed=3, workers=2)

@@ -19,25 +19,21 @@ from hypothesis import strategies as st
 
 from balancebot.analysis.runlog import read_run_log
 from balancebot.balance.registration import IDENTITY
-from balancebot.errors import UsageError
-from balancebot.faults_cli import departures, faults, render_markdown
-from balancebot.interfaces import HumanSample
-from balancebot.profiles import load_robot
-from balancebot.sim.faults import (
+from balancebot.cli.faults import departures, faults, render_markdown
+from balancebot.core.errors import UsageError
+from balancebot.core.interfaces import HumanSample
+from balancebot.core.profiles import load_robot
+from balancebot.experiment.faults import (
     ASSIST_DELAY_S,
-    EVENT_PREFIX,
     FAULTS,
     TRUTH_FORCE_X_COLUMN,
     CellResult,
-    Injection,
-    LaggingMocap,
-    RestartingMocap,
-    Window,
     first_subject,
     parse_faults,
     run_cell,
     run_cells,
 )
+from balancebot.sim.faults import EVENT_PREFIX, Injection, LaggingMocap, RestartingMocap, Window
 
 ROBOT = load_robot()
 DT = ROBOT.control.dt

@@ -20,7 +20,17 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from pydantic import BaseModel
 
+from balancebot.core.errors import ProfileError
+from balancebot.core.profiles import (
+    DEFAULT_SUBJECT,
+    RobotProfile,
+    SubjectProfile,
+    XsensEndpoint,
+    load_robot,
+    load_subject,
+)
 from balancebot.drivers import rdt
+from balancebot.drivers.emulators.xsens import SyntheticPerson
 from balancebot.drivers.mvn import (
     HEADER,
     QUATERNION_NORM_TOLERANCE,
@@ -34,16 +44,6 @@ from balancebot.drivers.mvn import (
     parse_datagram,
 )
 from balancebot.drivers.xsens import XsensReceiver
-from balancebot.drivers.xsens_emulator import SyntheticPerson
-from balancebot.errors import ProfileError
-from balancebot.profiles import (
-    DEFAULT_SUBJECT,
-    RobotProfile,
-    SubjectProfile,
-    XsensEndpoint,
-    load_robot,
-    load_subject,
-)
 
 PERSON = SyntheticPerson("sway")
 VALID = {

@@ -9,7 +9,7 @@ import pytest
 from hypothesis import assume, given
 from hypothesis import strategies as st
 
-from balancebot.balance.geometry import (
+from balancebot.core.geometry import (
     ConvexPolygon,
     area,
     clip_convex,

@@ -12,15 +12,19 @@ import pytest
 import tomli_w
 
 from balancebot.analysis.runlog import read_run_log
+from balancebot.cli.run import run_hardware
+from balancebot.core.errors import DriverError
+from balancebot.core.interfaces import HumanSample, RobotState, WrenchReading
+from balancebot.core.profiles import DEFAULT_SUBJECT, RobotProfile, load_robot
 from balancebot.drivers import base as base_driver
 from balancebot.drivers import ur as ur_driver
-from balancebot.drivers.netft_emulator import NetFTEmulator
-from balancebot.drivers.rosbridge_emulator import RosbridgeEmulator
+from balancebot.drivers.emulators.netft import NetFTEmulator
+from balancebot.drivers.emulators.rosbridge import RosbridgeEmulator
+from balancebot.drivers.emulators.ur import RtdeEmulator
+from balancebot.drivers.emulators.xsens import SyntheticPerson, XsensEmulator
 from balancebot.drivers.ur import URFlangeWrench
-from balancebot.drivers.ur_emulator import RtdeEmulator
-from balancebot.drivers.xsens_emulator import SyntheticPerson, XsensEmulator
-from balancebot.errors import DriverError
-from balancebot.hardware import (
+from balancebot.robot.model import base_q_for_handle
+from balancebot.runtime.hardware import (
     ARM_Q_TOLERANCE_RAD,
     DRY_RUN_HANDLE_XY_W,
     EMULATED_FT_NOISE,
@@ -30,13 +34,9 @@ from balancebot.hardware import (
     hardware_roles,
     startup_checks,
 )
-from balancebot.interfaces import HumanSample, RobotState, WrenchReading
-from balancebot.kinematic_robot import KinematicRobot
-from balancebot.loop import Roles
-from balancebot.preflight import DRY_RUN_WATCHDOG_HZ
-from balancebot.profiles import DEFAULT_SUBJECT, RobotProfile, load_robot
-from balancebot.robot_model import base_q_for_handle
-from balancebot.run_hardware import run_hardware
+from balancebot.runtime.kinematic_robot import KinematicRobot
+from balancebot.runtime.loop import Roles
+from balancebot.runtime.preflight import DRY_RUN_WATCHDOG_HZ
 
 LOOPBACK = "127.0.0.1"
 ROBOT = load_robot()

@@ -18,7 +18,7 @@ from balancebot.analysis.indices import (
 )
 from balancebot.analysis.runlog import read_run_log
 from balancebot.analysis.trials import find_trials
-from balancebot.recording import RunLog
+from balancebot.runtime.recording import RunLog
 
 SUBJECT = SubjectInfo("S01", "f", 65.0, 1.70)
 BODY_WEIGHT_N = 65.0 * GRAVITY_M_S2

@@ -9,13 +9,13 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
+from balancebot.core.errors import DriverError
 from balancebot.drivers.base import BaseOdometry
 from balancebot.drivers.kairos import (
     KairosRobot,
     base_twist_from_world_rates,
     world_rates_from_base_twist,
 )
-from balancebot.errors import DriverError
 
 Q_ARM = np.array([0.0, -2.0, 1.8, -1.37, -1.5708, 0.0])
 
@@ -142,11 +142,11 @@ def test_close_stops_and_closes_both_even_when_stop_fails(robot):
 
 def test_stop_is_idempotent_on_the_real_adapters():
     """Two KairosRobot.stop() calls send speedStop/stopScript and the zero twist once each."""
+    from balancebot.core.profiles import BaseEndpoint, ControlSection, LimitsSection, UrEndpoint
     from balancebot.drivers.base import SummitBase
-    from balancebot.drivers.rosbridge_emulator import RosbridgeEmulator
+    from balancebot.drivers.emulators.rosbridge import RosbridgeEmulator
+    from balancebot.drivers.emulators.ur import RtdeEmulator
     from balancebot.drivers.ur import URArm
-    from balancebot.drivers.ur_emulator import RtdeEmulator
-    from balancebot.profiles import BaseEndpoint, ControlSection, LimitsSection, UrEndpoint
 
     rtde, ros = RtdeEmulator([0.0] * 6), RosbridgeEmulator()
     arm = URArm(
@@ -162,12 +162,12 @@ def test_stop_is_idempotent_on_the_real_adapters():
 
 
 def test_stale_odometry_or_a_lost_link_stops_a_kairos_read():
+    from balancebot.core.errors import DriverError
+    from balancebot.core.profiles import BaseEndpoint, ControlSection, LimitsSection, UrEndpoint
     from balancebot.drivers.base import SummitBase
-    from balancebot.drivers.rosbridge_emulator import RosbridgeEmulator
+    from balancebot.drivers.emulators.rosbridge import RosbridgeEmulator
+    from balancebot.drivers.emulators.ur import RtdeEmulator
     from balancebot.drivers.ur import URArm
-    from balancebot.drivers.ur_emulator import RtdeEmulator
-    from balancebot.errors import DriverError
-    from balancebot.profiles import BaseEndpoint, ControlSection, LimitsSection, UrEndpoint
 
     t = [0.0]
     rtde, ros = RtdeEmulator([0.0] * 6), RosbridgeEmulator()
@@ -192,9 +192,9 @@ def test_stale_odometry_or_a_lost_link_stops_a_kairos_read():
 def test_real_kairos_reads_its_state_without_moving():
     import time
 
+    from balancebot.core.profiles import load_robot
     from balancebot.drivers.base import SummitBase
     from balancebot.drivers.ur import URArm
-    from balancebot.profiles import load_robot
 
     profile = load_robot()
 

@@ -16,8 +16,8 @@ import pytest
 
 from balancebot.balance.estimator import BalanceEstimator
 from balancebot.control.strategies import make_strategy
-from balancebot.interfaces import DzState, HumanSample
-from balancebot.profiles import BalanceSection, DzSection, RobotProfile, SubjectProfile
+from balancebot.core.interfaces import DzState, HumanSample
+from balancebot.core.profiles import BalanceSection, DzSection, RobotProfile, SubjectProfile
 
 ROBOT = RobotProfile()
 K_P1 = ROBOT.strategy.k_p1

@@ -9,6 +9,7 @@ import pytest
 from hypothesis import assume, given
 from hypothesis import strategies as st
 
+from balancebot.core.errors import DriverError
 from balancebot.drivers.mvn import (
     CenterOfMass,
     JointAngle,
@@ -22,7 +23,6 @@ from balancebot.drivers.mvn import (
     build_pose_quaternion,
     parse_datagram,
 )
-from balancebot.errors import DriverError
 
 
 def header(

@@ -13,16 +13,17 @@ import pytest
 from click.testing import CliRunner
 from polling import poll, wait_until
 
+from balancebot.cli.emulate import emulate_netft
+from balancebot.core.errors import DriverError
+from balancebot.core.profiles import NetftEndpoint
 from balancebot.drivers import rdt
+from balancebot.drivers.emulators.netft import NetFTEmulator
 from balancebot.drivers.netft import (
     NetFTClient,
     check_sensor_counts,
     fetch_counts_per_unit,
     parse_netftapi2,
 )
-from balancebot.drivers.netft_emulator import NetFTEmulator, emulate_netft
-from balancebot.errors import DriverError
-from balancebot.profiles import NetftEndpoint
 
 CPF, CPT = 1.0e6, 1.0e3
 WRENCH_S = np.array([1.5, -2.25, 30.0, 0.125, -0.5, 0.75])  # N, N·m
@@ -257,8 +258,8 @@ def test_fetch_counts_per_unit_over_loopback_http():
 
 @pytest.mark.hardware
 def test_real_netft_streams():
+    from balancebot.core.profiles import load_robot
     from balancebot.drivers.netft import check_sensor_counts
-    from balancebot.profiles import load_robot
 
     ft_endpoint = load_robot().drivers.netft
     check_sensor_counts(ft_endpoint)

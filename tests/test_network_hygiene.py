@@ -10,13 +10,14 @@ import time
 import pytest
 from polling import wait_until
 
+from balancebot.cli.emulate import emulate_netft, emulate_xsens
+from balancebot.core.profiles import NetftEndpoint, XsensEndpoint
 from balancebot.drivers import rdt
+from balancebot.drivers.emulators.netft import NetFTEmulator
+from balancebot.drivers.emulators.xsens import SyntheticPerson, XsensEmulator
 from balancebot.drivers.mvn import build_center_of_mass, build_pose_quaternion
 from balancebot.drivers.netft import NetFTClient
-from balancebot.drivers.netft_emulator import NetFTEmulator, emulate_netft
 from balancebot.drivers.xsens import XsensReceiver
-from balancebot.drivers.xsens_emulator import SyntheticPerson, XsensEmulator, emulate_xsens
-from balancebot.profiles import NetftEndpoint, XsensEndpoint
 
 LOOPBACK, OTHER_LOOPBACK = "127.0.0.1", "127.0.0.2"
 

@@ -8,14 +8,14 @@ from pathlib import Path
 
 import numpy as np
 
-from balancebot.profiles import DzSection, RobotProfile
+from balancebot.core.profiles import DzSection, RobotProfile
 from balancebot.sim.plant import Plant
 from balancebot.sim.population import draw_population
 
 PACKAGE = Path(__file__).resolve().parents[1] / "balancebot"
 PERSON = [
-    PACKAGE / "sim" / name
-    for name in ("person.py", "behaviour.py", "population.py", "anthropometry.py")
+    *(PACKAGE / "sim" / name for name in ("person.py", "behaviour.py", "population.py")),
+    PACKAGE / "balance" / "anthropometry.py",
 ]
 TRIALS = PACKAGE / "analysis" / "trials.py"  # reads the logged DZ state, never the strategy
 STRATEGY_WORDS = {"strategy", "strategies", "fsa", "mba", "hwa", "transparent"}

@@ -9,8 +9,8 @@ import numpy as np
 import pybullet as pb
 import pytest
 
-from balancebot.profiles import DzSection, RobotProfile, SubjectProfile
-from balancebot.robot_model import JOINT_NAMES
+from balancebot.core.profiles import DzSection, RobotProfile, SubjectProfile
+from balancebot.robot.model import JOINT_NAMES
 from balancebot.sim.plant import PHYSICS_DT_S, Plant
 from balancebot.sim.population import VirtualSubject, draw_population
 

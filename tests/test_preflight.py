@@ -8,8 +8,9 @@ import pytest
 import tomli_w
 from test_bad_input import cli  # the console entry point: exit status, text, no traceback
 
-from balancebot.errors import DriverError
-from balancebot.preflight import (
+from balancebot.core.errors import DriverError
+from balancebot.core.profiles import load_robot
+from balancebot.runtime.preflight import (
     CHECKS,
     CheckRow,
     dry_run_rig,
@@ -17,7 +18,6 @@ from balancebot.preflight import (
     require_all_passed,
     run_checks,
 )
-from balancebot.profiles import load_robot
 
 ROBOT = load_robot()
 LISTEN_S = 0.3
@@ -118,7 +118,7 @@ def test_a_loopback_bind_on_the_robot_fails_without_listening():
         }
     )
     (name, check) = CHECKS[0]
-    from balancebot.preflight import Rig
+    from balancebot.runtime.preflight import Rig
 
     row = check(Rig(robot, listen_s=LISTEN_S))
     assert not row.passed and "loopback" in row.detail and "drivers.xsens.host" in row.fix

@@ -10,8 +10,8 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from balancebot.errors import ProfileError
-from balancebot.profiles import (
+from balancebot.core.errors import ProfileError
+from balancebot.core.profiles import (
     DEFAULT_ROBOT,
     DEFAULT_SUBJECT,
     DzSection,

@@ -8,7 +8,7 @@ import time
 
 from rich.console import Console
 
-from balancebot.sim.progress import stage_bars
+from balancebot.experiment.progress import stage_bars
 
 
 def test_each_stage_has_a_bar_with_its_rate_and_time_left() -> None:

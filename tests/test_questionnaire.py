@@ -15,7 +15,7 @@ from balancebot.analysis.questionnaire import (
     read_questionnaire,
     statement_tests,
 )
-from balancebot.reporting import stats
+from balancebot.cli.report import stats
 
 EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "questionnaire.csv"
 HEADER = "subject,strategy,statement,score"

@@ -9,8 +9,8 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
+from balancebot.core.errors import DriverError
 from balancebot.drivers import rdt
-from balancebot.errors import DriverError
 
 
 def test_request_layout_is_header_command_count_big_endian():

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import gc
 
-from balancebot.profiles import RealtimeSection
-from balancebot.realtime import Realtime
+from balancebot.core.profiles import RealtimeSection
+from balancebot.runtime.realtime import Realtime
 
 
 def test_the_collector_is_frozen_and_runs_only_between_ticks() -> None:

@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from balancebot.recording import LOG_COLUMNS, RunLog, _cell, write_json_atomic
+from balancebot.runtime.recording import LOG_COLUMNS, RunLog, _cell, write_json_atomic
 
 
 def test_rows_are_flushed_at_the_period(tmp_path: Path) -> None:
@@ -66,7 +66,7 @@ def test_sigkill_loses_at_most_the_flush_period(tmp_path: Path) -> None:
     script = textwrap.dedent(
         f"""
         import time
-        from balancebot.recording import RunLog
+        from balancebot.runtime.recording import RunLog
         log = RunLog({str(path)!r})
         while True:
             log.write({{"t": time.time() - {t_base!r}, "cop_x": 1.0, "mode": "run"}})

@@ -17,7 +17,7 @@ from balancebot.balance.registration import (
     residual,
     to_robot_world,
 )
-from balancebot.interfaces import HumanSample
+from balancebot.core.interfaces import HumanSample
 
 
 def apply(T, points: np.ndarray) -> np.ndarray:

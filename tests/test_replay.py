@@ -13,11 +13,11 @@ import pytest
 from pybullet_utils.bullet_client import BulletClient
 
 from balancebot import cli
+from balancebot.cli.run import run_hardware
+from balancebot.core.profiles import DEFAULT_ROBOT, DEFAULT_SUBJECT, load_robot, load_subject
 from balancebot.drivers.mvn import Segment
-from balancebot.profiles import DEFAULT_ROBOT, DEFAULT_SUBJECT, load_robot, load_subject
-from balancebot.robot_model import T_B_handle, T_W_base
-from balancebot.run_hardware import run_hardware
-from balancebot.sim.campaign import RepeatingTrials, run_trials, subject_meta
+from balancebot.experiment.campaign import RepeatingTrials, run_trials, subject_meta
+from balancebot.robot.model import T_B_handle, T_W_base
 from balancebot.sim.person import Person
 from balancebot.sim.population import body_gains_person, draw_population
 from balancebot.viz import Viewer

@@ -14,9 +14,9 @@ from click.testing import CliRunner
 
 from balancebot.analysis.indices import INDEX_NAMES
 from balancebot.analysis.runlog import RunLogError
-from balancebot.errors import UsageError
-from balancebot.recording import RunLog
-from balancebot.reporting import find_logs, report
+from balancebot.cli.report import find_logs, report
+from balancebot.core.errors import UsageError
+from balancebot.runtime.recording import RunLog
 
 DT = 0.01  # s
 FWD_X, BWD_X = 0.08, -0.05  # m, the DZ along x

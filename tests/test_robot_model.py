@@ -9,8 +9,8 @@ import placo
 import pybullet as pb
 import pytest
 
-from balancebot import robot_model as rm
-from balancebot.profiles import load_robot
+from balancebot.core.profiles import load_robot
+from balancebot.robot import model as rm
 
 # Independent statement of the UR16e standard DH rows (protocols.md §4.1).
 DH_A = (0.0, -0.4784, -0.36, 0.0, 0.0, 0.0)

@@ -8,9 +8,9 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from balancebot.control.safety import SafetyFilter
-from balancebot.errors import UsageError
-from balancebot.profiles import load_robot
-from balancebot.robot_model import UR16E
+from balancebot.core.errors import UsageError
+from balancebot.core.profiles import load_robot
+from balancebot.robot.model import UR16E
 
 PROFILE = load_robot()
 DT = PROFILE.control.dt

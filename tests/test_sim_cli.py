@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from balancebot.recording import LOG_COLUMNS
+from balancebot.runtime.recording import LOG_COLUMNS
 
 TRIAL_COLUMNS = (
     "subject", "sex", "mass_kg", "height_m", "strategy", "direction", "trial", "success",
@@ -21,7 +21,7 @@ INDICES = ("dt_out_s", "dmax_cm", "fmax_x_pct", "fmax_z_pct")
 
 def balancebot(*args: str, timeout: float = 300.0) -> subprocess.CompletedProcess:
     return subprocess.run(
-        [sys.executable, "-c", "from balancebot.cli import main; main()", *args],
+        [sys.executable, "-c", "from balancebot.cli.app import main; main()", *args],
         capture_output=True,
         text=True,
         timeout=timeout,

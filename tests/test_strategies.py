@@ -16,9 +16,9 @@ from balancebot.control.strategies import (
     mirror_cop,
     principal_frame,
 )
-from balancebot.errors import UsageError
-from balancebot.interfaces import BalanceState, DzState, Setpoint
-from balancebot.profiles import RobotProfile
+from balancebot.core.errors import UsageError
+from balancebot.core.interfaces import BalanceState, DzState, Setpoint
+from balancebot.core.profiles import RobotProfile
 
 ROBOT = RobotProfile()
 DT = 0.002

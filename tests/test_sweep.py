@@ -9,14 +9,14 @@ from pathlib import Path
 import pytest
 from click.testing import CliRunner
 
-from balancebot.cli import cli
-from balancebot.errors import ProfileError, UsageError
-from balancebot.profiles import DEFAULT_SUBJECT, load_robot
-from balancebot.sim.campaign import CampaignConfig, run_campaign
-from balancebot.sim.cohort import drawn_people
-from balancebot.sim.executor import LocalPool
+from balancebot.cli.app import cli
+from balancebot.core.errors import ProfileError, UsageError
+from balancebot.core.profiles import DEFAULT_SUBJECT, load_robot
+from balancebot.experiment.campaign import CampaignConfig, run_campaign
+from balancebot.experiment.cohort import drawn_people
+from balancebot.experiment.executor import LocalPool
+from balancebot.experiment.sweep import parse_axes
 from balancebot.sim.params import parse_path, parse_values, with_person_values, with_robot_values
-from balancebot.sim.sweep import parse_axes
 
 ROBOT = load_robot()
 K_P1 = ROBOT.strategy.k_p1  # the profile's own spring

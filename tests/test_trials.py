@@ -13,7 +13,7 @@ import pytest
 
 from balancebot.analysis.runlog import RunLogError, read_run_log
 from balancebot.analysis.trials import SegmentParams, event_rows, find_trials, log_trials
-from balancebot.recording import LOG_COLUMNS, RunLog
+from balancebot.runtime.recording import LOG_COLUMNS, RunLog
 
 DT = 0.01  # s, 100 Hz keeps the logs small
 FWD_X, BWD_X = 0.08, -0.05  # m, DZ limits along x

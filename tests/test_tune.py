@@ -17,12 +17,12 @@ import pytest
 from click.testing import CliRunner
 
 from balancebot.analysis.indices import TrialResult
-from balancebot.cli import cli
-from balancebot.errors import UsageError
-from balancebot.profiles import DEFAULT_SUBJECT, load_robot
-from balancebot.sim.campaign import TRIAL_TIMEOUT_S
-from balancebot.sim.faults import balancebot_command
-from balancebot.sim.tune import evaluate, knee, parse_params
+from balancebot.cli.app import cli
+from balancebot.core.errors import UsageError
+from balancebot.core.profiles import DEFAULT_SUBJECT, load_robot
+from balancebot.experiment.campaign import TRIAL_TIMEOUT_S
+from balancebot.experiment.sigkill import balancebot_command
+from balancebot.experiment.tune import evaluate, knee, parse_params
 
 ROBOT = load_robot()
 SETUP = ["--subjects", "1", "--trials", "1", "--param", "strategy.k_p1=800:3000"]

@@ -8,11 +8,11 @@ import time
 import numpy as np
 import pytest
 
+from balancebot.core.errors import DriverError
+from balancebot.core.profiles import ControlSection, LimitsSection, UrEndpoint
 from balancebot.drivers import ur
+from balancebot.drivers.emulators.ur import RtdeEmulator
 from balancebot.drivers.ur import RtdeLibrary, URArm, URClock, URFlangeWrench
-from balancebot.drivers.ur_emulator import RtdeEmulator
-from balancebot.errors import DriverError
-from balancebot.profiles import ControlSection, LimitsSection, UrEndpoint
 
 LIMITS = LimitsSection(arm_acceleration=3.0)
 CONTROL = ControlSection(rate_hz=500.0)
@@ -254,7 +254,7 @@ def test_flange_wrench_never_raises_into_the_loop(rtde):
 
 @pytest.mark.hardware
 def test_real_ur_reads_joints_without_moving():
-    from balancebot.profiles import load_robot
+    from balancebot.core.profiles import load_robot
 
     profile = load_robot()
     with URArm(profile.drivers.ur, profile.limits, profile.control) as arm:

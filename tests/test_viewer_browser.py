@@ -14,10 +14,10 @@ import matplotlib.image
 import numpy as np
 import pytest
 
-from balancebot.cli import _plant_view
-from balancebot.profiles import DEFAULT_ROBOT, DEFAULT_SUBJECT, load_robot, load_subject
-from balancebot.run_hardware import run_hardware
-from balancebot.sim.campaign import RepeatingTrials, run_trials
+from balancebot.cli.live import plant_view
+from balancebot.cli.run import run_hardware
+from balancebot.core.profiles import DEFAULT_ROBOT, DEFAULT_SUBJECT, load_robot, load_subject
+from balancebot.experiment.campaign import RepeatingTrials, run_trials
 from balancebot.sim.population import body_gains_person
 from balancebot.viz import Viewer
 from balancebot.viz.viewer import COLORS
@@ -77,6 +77,6 @@ def test_a_simulated_run_in_the_browser(tmp_path: Path) -> None:
     with Viewer() as viewer:
         run_trials(
             load_robot(DEFAULT_ROBOT), body_gains_person(subject), subject, "mba",
-            RepeatingTrials, tmp_path / "log.csv", {}, 0, 2.0, observe=_plant_view(viewer),
+            RepeatingTrials, tmp_path / "log.csv", {}, 0, 2.0, observe=plant_view(viewer),
         )  # fmt: skip
         check_scene(screenshot(viewer.web_url, tmp_path / "sim.png"))

@@ -14,10 +14,17 @@ from meshcat.commands import SetTransform
 from meshcat.path import Path as MeshcatPath
 from pybullet_utils.bullet_client import BulletClient
 
+from balancebot.core.interfaces import (
+    BalanceState,
+    DzState,
+    HumanSample,
+    RobotState,
+    Setpoint,
+    Target,
+)
 from balancebot.drivers.mvn import Segment
-from balancebot.interfaces import BalanceState, DzState, HumanSample, RobotState, Setpoint, Target
-from balancebot.loop import TickResult
-from balancebot.robot_model import T_W_base, base_q_for_handle
+from balancebot.robot.model import T_W_base, base_q_for_handle
+from balancebot.runtime.loop import TickResult
 from balancebot.sim.person import Person
 from balancebot.sim.population import draw_population
 from balancebot.viz import Viewer, ViewerError

@@ -12,22 +12,22 @@ import pytest
 
 from balancebot.analysis.runlog import read_run_log
 from balancebot.balance.registration import IDENTITY
-from balancebot.drivers.xsens_emulator import SyntheticPerson
-from balancebot.hardware import DRY_RUN_HANDLE_XY_W, Q_MAX, Q_MIN, handle_weight_S
-from balancebot.interfaces import HumanSample, WrenchReading
-from balancebot.kinematic_robot import KinematicRobot
-from balancebot.loop import ControlTick, LoopSummary, Roles, run_loop
-from balancebot.physics import GRAVITY_M_S2 as GRAVITY
-from balancebot.profiles import load_robot, load_subject
-from balancebot.recording import LOG_COLUMNS, RunLog
-from balancebot.robot_model import (
+from balancebot.core.interfaces import HumanSample, WrenchReading
+from balancebot.core.physics import GRAVITY_M_S2 as GRAVITY
+from balancebot.core.profiles import load_robot, load_subject
+from balancebot.drivers.emulators.xsens import SyntheticPerson
+from balancebot.robot.model import (
     T_S_HANDLE,
     URDF_PATH,
     T_B_ft_sensor,
     T_W_base,
     base_q_for_handle,
 )
-from balancebot.session import run_session
+from balancebot.runtime.hardware import DRY_RUN_HANDLE_XY_W, Q_MAX, Q_MIN, handle_weight_S
+from balancebot.runtime.kinematic_robot import KinematicRobot
+from balancebot.runtime.loop import ControlTick, LoopSummary, Roles, run_loop
+from balancebot.runtime.recording import LOG_COLUMNS, RunLog
+from balancebot.runtime.session import run_session
 
 ROBOT = load_robot()
 SUBJECT = load_subject()  # demo: 70 kg, DZ x in [−0.03, 0.08] m

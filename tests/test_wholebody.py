@@ -8,10 +8,10 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from balancebot.control.wholebody import WholeBody
-from balancebot.errors import IKError, UsageError
-from balancebot.interfaces import RobotState, Target
-from balancebot.profiles import load_robot
-from balancebot.robot_model import URDF_PATH, T_B_handle, T_W_base, base_q_for_handle
+from balancebot.core.errors import IKError, UsageError
+from balancebot.core.interfaces import RobotState, Target
+from balancebot.core.profiles import load_robot
+from balancebot.robot.model import URDF_PATH, T_B_handle, T_W_base, base_q_for_handle
 
 PROFILE = load_robot()
 ARM_Q = np.array(PROFILE.ik.preferred_arm_q)

@@ -11,10 +11,10 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from balancebot.control.wrench import WrenchProcessor, smooth_deadband
-from balancebot.errors import DriverError
-from balancebot.interfaces import WrenchReading
-from balancebot.physics import GRAVITY_M_S2 as GRAVITY
-from balancebot.profiles import WrenchSection
+from balancebot.core.errors import DriverError
+from balancebot.core.interfaces import WrenchReading
+from balancebot.core.physics import GRAVITY_M_S2 as GRAVITY
+from balancebot.core.profiles import WrenchSection
 
 DT = 0.002
 SECTION = WrenchSection()

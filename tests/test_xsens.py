@@ -14,6 +14,10 @@ from hypothesis import given
 from hypothesis import strategies as st
 from polling import poll
 
+from balancebot.cli.emulate import emulate_xsens
+from balancebot.core.errors import DriverError
+from balancebot.core.profiles import XsensEndpoint
+from balancebot.drivers.emulators.xsens import MOTIONS, SyntheticPerson, XsensEmulator
 from balancebot.drivers.mvn import (
     JointAngle,
     SegmentPose,
@@ -23,14 +27,6 @@ from balancebot.drivers.mvn import (
     point_id,
 )
 from balancebot.drivers.xsens import XsensReceiver
-from balancebot.drivers.xsens_emulator import (
-    MOTIONS,
-    SyntheticPerson,
-    XsensEmulator,
-    emulate_xsens,
-)
-from balancebot.errors import DriverError
-from balancebot.profiles import XsensEndpoint
 
 LOOPBACK = "127.0.0.1"
 OTHER_LOOPBACK = "127.0.0.2"

@@ -15,7 +15,7 @@ import numpy as np
 
 from balancebot.analysis.runlog import RunLogData
 from balancebot.analysis.trials import Direction, Trial
-from balancebot.physics import GRAVITY_M_S2
+from balancebot.core.physics import GRAVITY_M_S2
 
 INDEX_NAMES: tuple[str, ...] = ("dt_out_s", "dmax_cm", "fmax_x_pct", "fmax_z_pct")
 INDEX_LABELS: dict[str, str] = {

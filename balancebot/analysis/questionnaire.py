@@ -25,8 +25,8 @@ from rich.table import Table
 from balancebot.analysis.plots import draw_bracket, save_figure
 from balancebot.analysis.report import format_p, markdown_table
 from balancebot.analysis.statistics import SignTest, sign_test, stars, strategy_order
-from balancebot.errors import BalancebotError
-from balancebot.recording import write_json_atomic
+from balancebot.core.errors import BalancebotError
+from balancebot.runtime.recording import write_json_atomic
 
 COLUMNS: tuple[str, ...] = ("subject", "strategy", "statement", "score")
 

@@ -31,7 +31,7 @@ from balancebot.analysis.statistics import (
     summarize_results,
 )
 from balancebot.analysis.trials import DIRECTIONS, SegmentParams, find_trials, log_trials
-from balancebot.recording import write_json_atomic
+from balancebot.runtime.recording import write_json_atomic
 
 TRIAL_COLUMNS: tuple[str, ...] = tuple(f.name for f in fields(TrialResult))
 META_KEYS: tuple[str, ...] = ("subject", "sex", "mass_kg", "height_m", "strategy")

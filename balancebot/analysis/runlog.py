@@ -12,7 +12,7 @@ from types import MappingProxyType
 
 import numpy as np
 
-from balancebot.errors import BalancebotError
+from balancebot.core.errors import BalancebotError
 
 #: Columns that hold names, never numbers (``person`` only in simulation logs).
 TEXT_COLUMNS: frozenset[str] = frozenset({"mode", "fault", "person"})
@@ -71,9 +71,9 @@ def read_run_log(path: Path | str, required: Iterable[str] = REQUIRED_COLUMNS) -
 
     Numeric columns become float arrays with NaN for empty cells; :data:`TEXT_COLUMNS` and any
     column with a non-numeric cell stay str arrays. A row with the wrong number of cells is an
-    error (:class:`balancebot.recording.RunLog` writes whole lines only). A last line without its
-    newline is a write the process did not finish (killed while the kernel copied it: Linux
-    stops a write at a page boundary on a fatal signal) and is left out.
+    error (:class:`balancebot.runtime.recording.RunLog` writes whole lines only). A last line
+    without its newline is a write the process did not finish (killed while the kernel copied
+    it: Linux stops a write at a page boundary on a fatal signal) and is left out.
     """
     path = Path(path)
     try:

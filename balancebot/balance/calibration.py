@@ -14,7 +14,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from balancebot.balance.feet import (
+from balancebot.core.errors import UsageError
+from balancebot.core.feet import (
     compose_pose2,
     feet_pose2,
     foot_outline,
@@ -23,10 +24,9 @@ from balancebot.balance.feet import (
     support_hull,
     transform_points,
 )
-from balancebot.balance.geometry import clip_convex, clip_halfplanes, shrink, simplify
-from balancebot.errors import UsageError
-from balancebot.interfaces import HumanSample
-from balancebot.profiles import SubjectProfile
+from balancebot.core.geometry import clip_convex, clip_halfplanes, shrink, simplify
+from balancebot.core.interfaces import HumanSample
+from balancebot.core.profiles import SubjectProfile
 
 MIN_SAMPLES = 10
 # m: DZ vertices this close to the chord of their neighbours are dropped, so that the polygon

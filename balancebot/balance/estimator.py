@@ -23,7 +23,8 @@ import operator
 
 import numpy as np
 
-from balancebot.balance.feet import (
+from balancebot.core.errors import UsageError
+from balancebot.core.feet import (
     Pose2,
     feet_pose2,
     foot_outline,
@@ -31,11 +32,10 @@ from balancebot.balance.feet import (
     support_hull,
     transform_points,
 )
-from balancebot.balance.geometry import ConvexPolygon
-from balancebot.errors import UsageError
-from balancebot.interfaces import BalanceState, DzState, HumanSample
-from balancebot.physics import GRAVITY_M_S2 as G
-from balancebot.profiles import BalanceSection, SubjectProfile
+from balancebot.core.geometry import ConvexPolygon
+from balancebot.core.interfaces import BalanceState, DzState, HumanSample
+from balancebot.core.physics import GRAVITY_M_S2 as G
+from balancebot.core.profiles import BalanceSection, SubjectProfile
 
 MIN_PENDULUM_M = 0.2  # m, floor on the XCoM pendulum length l (guards against bad CoM heights)
 VEL_FILTER_TAU_S = 0.03  # s, low-pass time constant of the finite-difference CoM velocity

@@ -27,8 +27,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from balancebot.balance.feet import Pose2
-from balancebot.interfaces import HumanSample
+from balancebot.core.feet import Pose2
+from balancebot.core.interfaces import HumanSample
 
 IDENTITY: Pose2 = (0.0, 0.0, 1.0, 0.0)
 #: A full refit replaces the heading only when it leaves at most this fraction of the

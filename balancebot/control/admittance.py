@@ -41,7 +41,7 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio
 
-from balancebot.interfaces import Setpoint, Target
+from balancebot.core.interfaces import Setpoint, Target
 
 _SMALL_PHASE = 1e-6  # |r| below which sinh(r)/r, sin(r)/r use their series
 _SMALL_DAMPING = 1e-4  # d·dt/m below which the k = 0 gain uses its series

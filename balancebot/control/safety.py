@@ -32,9 +32,9 @@ import operator
 
 import numpy as np
 
-from balancebot.errors import UsageError
-from balancebot.profiles import RobotProfile
-from balancebot.robot_model import (
+from balancebot.core.errors import UsageError
+from balancebot.core.profiles import RobotProfile
+from balancebot.robot.model import (
     BASE_SPEED_MAX,
     BASE_YAW_RATE_MAX,
     JOINT_Q_MAX,

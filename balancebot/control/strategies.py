@@ -19,9 +19,9 @@ from typing import Protocol
 
 import numpy as np
 
-from balancebot.errors import UsageError
-from balancebot.interfaces import BalanceState, DzState, Setpoint
-from balancebot.profiles import AdmittanceSection, RobotProfile
+from balancebot.core.errors import UsageError
+from balancebot.core.interfaces import BalanceState, DzState, Setpoint
+from balancebot.core.profiles import AdmittanceSection, RobotProfile
 
 STRATEGIES = ("transparent", "fsa", "mba", "hwa")
 

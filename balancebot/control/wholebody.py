@@ -35,10 +35,10 @@ import numpy as np
 import pinocchio as pin
 import placo
 
-from balancebot.errors import IKError, UsageError
-from balancebot.interfaces import RobotState, Target
-from balancebot.profiles import RobotProfile
-from balancebot.robot_model import ARM_JOINTS, JOINT_NAMES
+from balancebot.core.errors import IKError, UsageError
+from balancebot.core.interfaces import RobotState, Target
+from balancebot.core.profiles import RobotProfile
+from balancebot.robot.model import ARM_JOINTS, JOINT_NAMES
 
 HANDLE_FRAME = "handle"
 SENSOR_FRAME = "ft_sensor"

@@ -14,7 +14,7 @@ its CoM ``c_S``, and a hand force f at the handle point ``p_S`` adds ``[f; p_S Ã
 6. :func:`smooth_deadband` on the force and torque norms separately.
 
 Handle inertia (acceleration forces) is not compensated. The per-tick arithmetic is on 3-vectors
-of plain floats (:mod:`balancebot.vec3`).
+of plain floats (:mod:`balancebot.core.vec3`).
 """
 
 from __future__ import annotations
@@ -25,11 +25,11 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from balancebot.errors import DriverError
-from balancebot.interfaces import WrenchReading
-from balancebot.physics import GRAVITY_M_S2 as GRAVITY
-from balancebot.profiles import WrenchSection
-from balancebot.vec3 import Rows3, Vec3, cross, rotate, rotate_back, sub
+from balancebot.core.errors import DriverError
+from balancebot.core.interfaces import WrenchReading
+from balancebot.core.physics import GRAVITY_M_S2 as GRAVITY
+from balancebot.core.profiles import WrenchSection
+from balancebot.core.vec3 import Rows3, Vec3, cross, rotate, rotate_back, sub
 
 _ZERO3 = (0.0, 0.0, 0.0)
 

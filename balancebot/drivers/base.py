@@ -36,9 +36,9 @@ from typing import Any
 
 import numpy as np
 
-from balancebot.closing import Closing
-from balancebot.errors import DriverError
-from balancebot.profiles import BaseEndpoint
+from balancebot.core.closing import Closing
+from balancebot.core.errors import DriverError
+from balancebot.core.profiles import BaseEndpoint
 
 
 @dataclass(frozen=True)

@@ -10,11 +10,11 @@ import math
 
 import numpy as np
 
-from balancebot.closing import Closing
+from balancebot.core.closing import Closing
+from balancebot.core.errors import DriverError
+from balancebot.core.interfaces import Clock, RobotState
 from balancebot.drivers.base import SummitBase
 from balancebot.drivers.ur import URArm
-from balancebot.errors import DriverError
-from balancebot.interfaces import Clock, RobotState
 
 
 def base_twist_from_world_rates(rates_W: np.ndarray, yaw_rad: float) -> np.ndarray:

@@ -42,7 +42,7 @@ import struct
 from collections.abc import Sequence
 from dataclasses import dataclass
 
-from balancebot.errors import DriverError
+from balancebot.core.errors import DriverError
 
 HEADER = struct.Struct(">6sIBBIBBBB2sH")
 POSE_ITEM = struct.Struct(">i3f4f")

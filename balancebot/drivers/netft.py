@@ -22,10 +22,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from balancebot.core.errors import DriverError
+from balancebot.core.interfaces import Clock, WrenchReading
+from balancebot.core.profiles import NetftEndpoint
 from balancebot.drivers import rdt
-from balancebot.errors import DriverError
-from balancebot.interfaces import Clock, WrenchReading
-from balancebot.profiles import NetftEndpoint
 
 RECV_BYTES = 65536
 

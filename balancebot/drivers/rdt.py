@@ -13,7 +13,7 @@ import struct
 from collections.abc import Iterable
 from dataclasses import dataclass
 
-from balancebot.errors import DriverError
+from balancebot.core.errors import DriverError
 
 HEADER = 0x1234
 REQUEST = struct.Struct(">HHI")

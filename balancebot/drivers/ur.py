@@ -33,10 +33,10 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from balancebot.closing import Closing
-from balancebot.errors import DriverError
-from balancebot.interfaces import Clock, WrenchReading
-from balancebot.profiles import ControlSection, LimitsSection, UrEndpoint
+from balancebot.core.closing import Closing
+from balancebot.core.errors import DriverError
+from balancebot.core.interfaces import Clock, WrenchReading
+from balancebot.core.profiles import ControlSection, LimitsSection, UrEndpoint
 
 # (hostname, frequency [Hz]) -> RTDEControlInterface / RTDEReceiveInterface (or a stand-in)
 InterfaceFactory = Callable[[str, float], Any]

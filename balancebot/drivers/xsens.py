@@ -34,7 +34,10 @@ from types import MappingProxyType
 
 import numpy as np
 
-from balancebot.closing import Closing
+from balancebot.core.closing import Closing
+from balancebot.core.errors import DriverError
+from balancebot.core.interfaces import HumanSample
+from balancebot.core.profiles import XsensEndpoint
 from balancebot.drivers.mvn import (
     CENTER_OF_MASS,
     JOINT_ANGLES,
@@ -49,9 +52,6 @@ from balancebot.drivers.mvn import (
     Skipped,
     parse_datagram,
 )
-from balancebot.errors import DriverError
-from balancebot.interfaces import HumanSample
-from balancebot.profiles import XsensEndpoint
 
 RECEIVE_BUFFER_BYTES = 65536  # the largest UDP datagram: nothing is ever truncated
 MAX_DRAIN = 4096  # datagrams per latest() call, so a flood cannot stall the loop

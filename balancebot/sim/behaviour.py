@@ -32,7 +32,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from balancebot.physics import GRAVITY_M_S2 as G
+from balancebot.core.physics import GRAVITY_M_S2 as G
 
 
 @dataclass(frozen=True)

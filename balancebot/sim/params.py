@@ -26,8 +26,8 @@ from typing import Any, Literal
 import numpy as np
 from pydantic import BaseModel
 
-from balancebot.errors import UsageError
-from balancebot.profiles import RobotProfile, robot_with
+from balancebot.core.errors import UsageError
+from balancebot.core.profiles import RobotProfile, robot_with
 
 PERSON, ROBOT = "person", "robot"  # path prefixes (robot optional)
 

@@ -41,9 +41,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from balancebot.physics import GRAVITY_M_S2 as G
-from balancebot.profiles import SubjectProfile
-from balancebot.sim.anthropometry import DELEVA, SagittalBody, sagittal_body
+from balancebot.balance.anthropometry import DELEVA, SagittalBody, sagittal_body
+from balancebot.core.physics import GRAVITY_M_S2 as G
+from balancebot.core.profiles import SubjectProfile
 from balancebot.sim.behaviour import BehaviourParams, BodyView, Limits, PersonCommand
 from balancebot.sim.bullet import BulletClient
 from balancebot.sim.bullet import pybullet as pb

@@ -27,11 +27,12 @@ from pathlib import Path
 import numpy as np
 from scipy.optimize import least_squares
 
-from balancebot.balance.feet import Pose2, compose_pose2, invert_pose2
-from balancebot.interfaces import HumanSample, RobotState, WrenchReading
-from balancebot.physics import GRAVITY_M_S2 as G
-from balancebot.profiles import RobotProfile, SubjectProfile
-from balancebot.robot_model import (
+from balancebot.core.feet import Pose2, compose_pose2, invert_pose2
+from balancebot.core.interfaces import HumanSample, RobotState, WrenchReading
+from balancebot.core.physics import GRAVITY_M_S2 as G
+from balancebot.core.profiles import RobotProfile, SubjectProfile
+from balancebot.core.vec3 import rotate, rotate_back, rows
+from balancebot.robot.model import (
     JOINT_NAMES,
     URDF_PATH,
     T_B_handle,
@@ -41,7 +42,6 @@ from balancebot.sim.behaviour import Behaviour, PersonCommand
 from balancebot.sim.bullet import BulletClient, c_output_silenced
 from balancebot.sim.bullet import pybullet as pb
 from balancebot.sim.person import Person, PersonParams
-from balancebot.vec3 import rotate, rotate_back, rows
 
 PHYSICS_DT_S = 0.001  # 1 kHz physics
 FT_NOISE_BLOCK = 1024  # F/T noise samples drawn at once

@@ -18,8 +18,8 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from balancebot.profiles import SubjectProfile
-from balancebot.sim.anthropometry import Sex, foot_size, sagittal_body
+from balancebot.balance.anthropometry import Sex, foot_size, sagittal_body
+from balancebot.core.profiles import SubjectProfile
 from balancebot.sim.behaviour import BehaviourParams
 from balancebot.sim.person import ANKLE_SETS, ArmParams, PersonParams, pendulum
 

@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from balancebot.errors import BalancebotError
+from balancebot.core.errors import BalancebotError
 
 
 class ViewerError(BalancebotError):

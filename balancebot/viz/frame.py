@@ -15,15 +15,15 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from balancebot.balance.feet import Pose2
+from balancebot.core.feet import Pose2
+from balancebot.core.interfaces import DzState
+from balancebot.core.physics import GRAVITY_M_S2
+from balancebot.drivers.emulators.xsens import JOINTS, TOE_OFFSET_M, UPRIGHT_W
 from balancebot.drivers.mvn import Segment
-from balancebot.drivers.xsens_emulator import JOINTS, TOE_OFFSET_M, UPRIGHT_W
-from balancebot.interfaces import DzState
-from balancebot.physics import GRAVITY_M_S2
 
 if TYPE_CHECKING:
-    from balancebot.loop import TickResult
-    from balancebot.sim.anthropometry import SagittalBody
+    from balancebot.balance.anthropometry import SagittalBody
+    from balancebot.runtime.loop import TickResult
     from balancebot.sim.person import Person
 
 #: The CoP's class at a glance: inside the DZ, outside it, a hold, a stop.

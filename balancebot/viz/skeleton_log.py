@@ -9,8 +9,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from balancebot.interfaces import RobotState
-from balancebot.loop import TickResult
+from balancebot.core.interfaces import RobotState
+from balancebot.runtime.loop import TickResult
 
 SKELETON_COLUMN = "segments_F"
 SKELETON_PERIOD_S = 1.0 / 30.0

@@ -32,8 +32,8 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from balancebot.closing import Closing
-from balancebot.robot_model import URDF_PATH, translation
+from balancebot.core.closing import Closing
+from balancebot.robot.model import URDF_PATH, translation
 from balancebot.viz.channel import Channel, ViewerError, connect
 from balancebot.viz.frame import (
     BONES,
@@ -45,8 +45,8 @@ from balancebot.viz.frame import (
 )
 
 if TYPE_CHECKING:
-    from balancebot.interfaces import RobotState
-    from balancebot.loop import TickResult
+    from balancebot.core.interfaces import RobotState
+    from balancebot.runtime.loop import TickResult
     from balancebot.sim.person import Person
 
 SCENE = "/meshcat/balancebot"  # the scene node of everything drawn here (in W)

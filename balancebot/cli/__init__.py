@@ -1,0 +1,1 @@
+"""The ``balancebot`` command line: one module per command."""

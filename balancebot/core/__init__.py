@@ -1,0 +1,1 @@
+"""Foundations every layer shares: errors, records, profiles, geometry, units."""

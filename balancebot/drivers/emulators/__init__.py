@@ -1,0 +1,1 @@
+"""Loopback emulators of the devices, for dry runs and tests."""

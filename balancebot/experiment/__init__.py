@@ -1,0 +1,1 @@
+"""The simulated study: campaigns, fault matrix, sweeps, tuning, executors."""

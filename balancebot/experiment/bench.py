@@ -1,0 +1,173 @@
+"""Benchmarks: the control tick against the 500 Hz budget, the simulation's real-time factor,
+and a campaign's throughput on 1 and 2 workers (local pool and Dask).
+
+Figures are printed as ratios against a budget measured in the same run, because the machines
+these run on are shared and noisy.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import os
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from balancebot.balance.registration import IDENTITY
+from balancebot.control.wholebody import WholeBody
+from balancebot.control.wrench import unloaded_reading_S
+from balancebot.core.interfaces import HumanSample, WrenchReading
+from balancebot.core.profiles import RobotProfile, SubjectProfile
+from balancebot.experiment.campaign import CampaignConfig, TrialJob, plan_trials, run_trial_job
+from balancebot.experiment.cohort import calibrated_profiles, drawn_people, trial_jobs
+from balancebot.experiment.executor import DaskCluster, Executor, InProcess, LocalPool, run_ordered
+from balancebot.robot.model import URDF_PATH, base_q_for_handle
+from balancebot.runtime.kinematic_robot import KinematicRobot
+from balancebot.runtime.loop import ControlTick
+
+BLOCKS = 5  # the ticks are also summarised in this many consecutive blocks
+
+
+@dataclass(frozen=True)
+class TickBench:
+    """Control-tick times [µs] over ``ticks`` ticks; ``block_medians_us`` = the median of each
+    of BLOCKS consecutive blocks, whose spread shows how much the machine's load moved."""
+
+    ticks: int
+    median_us: float
+    p99_us: float
+    budget_us: float
+    block_medians_us: tuple[float, ...]
+
+    def as_json(self) -> dict:
+        return {
+            "tick_us": {"median": self.median_us, "p99": self.p99_us},
+            "budget_us": self.budget_us,
+            "median_share": self.median_us / self.budget_us,
+            "p99_share": self.p99_us / self.budget_us,
+            "block_medians_us": list(self.block_medians_us),
+            "ticks": self.ticks,
+        }
+
+
+def synthetic_sample(t: float, counter: int) -> HumanSample:
+    """A standing person swaying forward and backward out of the demo DZ at 0.25 Hz, W frame."""
+    com_x = 0.03 + 0.08 * np.sin(2 * np.pi * 0.25 * t)
+    com_vx = 0.08 * 2 * np.pi * 0.25 * np.cos(2 * np.pi * 0.25 * t)
+    feet = []
+    for y in (0.1, -0.1):
+        T = np.eye(4)
+        T[:3, 3] = (0.0, y, 0.08)
+        feet.append(T)
+    return HumanSample(
+        t=t,
+        counter=counter,
+        com_W=np.array([com_x, 0.0, 0.95]),
+        T_W_foot_left=feet[0],
+        T_W_foot_right=feet[1],
+        com_vel_W=np.array([com_vx, 0.0, 0.0]),
+        elbow_rad=1.5,
+    )
+
+
+def bench_tick(
+    robot: RobotProfile, subject: SubjectProfile, strategy: str, ticks: int
+) -> TickBench:
+    """Time ``ControlTick.step`` on a synthetic human stream with a kinematic robot."""
+    dt = robot.control.dt
+    tick = ControlTick(robot, subject, strategy, URDF_PATH, T_W_M=IDENTITY)  # one frame
+    wb = WholeBody(URDF_PATH, robot)  # the sensor's own kinematics: the tick's are not pre-warmed
+    arm_q = np.array(robot.ik.preferred_arm_q)
+    q0 = np.r_[base_q_for_handle(np.array([0.3, -0.18]), arm_q), arm_q]
+    sim_robot = KinematicRobot(q0, dt, wb.q_min, wb.q_max)
+
+    def reading(t: float, k: int) -> WrenchReading:
+        """The handle's weight plus an 8 N, 0.5 Hz push along x_W at the sensor origin."""
+        _, T_W_S = wb.fk(sim_robot.q)
+        R_W_S = T_W_S[:3, :3]
+        push_S = R_W_S.T @ np.array([8.0 * np.sin(2 * np.pi * 0.5 * t), 0.0, 0.0])
+        wrench_S = unloaded_reading_S(R_W_S, robot.wrench) + np.r_[push_S, 0.0, 0.0, 0.0]
+        return WrenchReading(t=t, counter=k, wrench_S=wrench_S)
+
+    rest = [reading(0.0, k) for k in range(robot.wrench.bias_samples)]  # sin(0) = 0: unloaded
+    tick.start(sim_robot.read(), rest, 0.0)
+    times_us = np.empty(ticks)
+    counter = 0
+    for k in range(ticks):
+        t = k * dt
+        sample = None
+        if k % 2 == 0:  # mocap at 250 Hz, F/T at 500 Hz
+            counter += 1
+            sample = synthetic_sample(t, counter)
+        r = reading(t, k)
+        state = sim_robot.read()
+        t0 = time.perf_counter_ns()
+        result = tick.step(sample, r, state, t)
+        times_us[k] = (time.perf_counter_ns() - t0) / 1e3
+        sim_robot.command(result.qdot)
+    return TickBench(
+        ticks=ticks,
+        median_us=float(np.median(times_us)),
+        p99_us=float(np.percentile(times_us, 99)),
+        budget_us=dt * 1e6,
+        block_medians_us=tuple(float(np.median(b)) for b in np.array_split(times_us, BLOCKS)),
+    )
+
+
+def _import_the_simulation(_: int) -> int:
+    """A warm-up task: the worker imports the simulation before the clock starts."""
+    import balancebot.experiment.campaign  # noqa: F401
+
+    return os.getpid()
+
+
+def _trials_per_s(executor: Executor, jobs: Sequence[TrialJob]) -> float:
+    run_ordered(executor, _import_the_simulation, range(2 * executor.workers))
+    t0 = time.perf_counter()
+    run_ordered(executor, run_trial_job, jobs)
+    return len(jobs) / (time.perf_counter() - t0)
+
+
+def bench_campaign(robot: RobotProfile, trials: int, strategy: str = "mba") -> dict:
+    """Throughput [trials/s] of the same campaign trials (two virtual subjects, calibrated
+    here first) on 1 and on 2 local processes and on a Dask LocalCluster of 2 one-thread
+    worker processes; the workers are started and warmed up before the clock starts.
+    ``scaling`` = 2-process rate / 1-process rate (goal ≥ 1.8), ``efficiency`` = scaling / 2,
+    ``dask_vs_pool`` = the LocalCluster's rate / the 2-process pool's (goal ≥ 0.9)."""
+    from distributed import LocalCluster
+
+    config = CampaignConfig(subjects=2, trials=math.ceil(trials / 2), strategies=(strategy,))
+    people = drawn_people(config)
+    profiles = calibrated_profiles(
+        people, [people.persons], robot, config.seed, InProcess(), lambda *_: None
+    )[0]
+    jobs = trial_jobs(plan_trials(config), robot, people.persons, profiles)[:trials]
+    with LocalPool(1) as pool:
+        one = _trials_per_s(pool, jobs)
+    with LocalPool(2) as pool:
+        two = _trials_per_s(pool, jobs)
+    with (
+        LocalCluster(
+            n_workers=2,
+            threads_per_worker=1,
+            processes=True,
+            dashboard_address=":0",  # a free port: no clash with another cluster
+            silence_logs=logging.ERROR,
+        ) as local,
+        DaskCluster(local.scheduler_address) as dask,
+    ):
+        on_dask = _trials_per_s(dask, jobs)
+    return {
+        "campaign_trials": len(jobs),
+        "trials_per_s_1": one,
+        "trials_per_s_2": two,
+        "scaling": two / one,
+        "efficiency": two / (2 * one),
+        "dask_trials_per_s_2": on_dask,
+        "dask_vs_pool": on_dask / two,
+        "goal_scaling": 1.8,
+        "goal_dask_vs_pool": 0.9,
+    }

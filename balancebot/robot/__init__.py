@@ -1,0 +1,1 @@
+"""The robot's model: kinematics, limits and the URDF built from them."""

@@ -1,0 +1,383 @@
+"""Kairos robot model: one URDF (PlaCo and PyBullet) built from the UR16e DH parameters.
+
+Chain: ``world`` → ``base_x`` (prismatic x) → ``base_y`` (prismatic y) → ``base_yaw`` (revolute z)
+→ ``base_link`` (SUMMIT-XL STEEL box) → ``arm_base`` (UR DH frame 0) → six UR16e joints →
+``ft_sensor`` (sensor frame S, tool side of the sensor) → ``handle`` (grip point H).
+
+Frames: W world, B = ``base_link`` (on the floor under the base centre, x forward, z up),
+A = UR DH frame 0 on top of the base. URDF link i of the arm is DH frame i−1 turned by θ_i
+about its z axis, so joint i+1 sits at ``F_i = Tz(d_i) Tx(a_i) Rx(α_i)`` in link i and a CoM
+given in DH frame i is ``F_i · c_i`` in link i. Units SI.
+
+Run ``python -m balancebot.robot.model`` to regenerate the committed ``models/kairos.urdf``.
+"""
+
+from __future__ import annotations
+
+import argparse
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+URDF_PATH = Path(__file__).resolve().parent / "models" / "kairos.urdf"
+
+BASE_JOINTS = ("base_x", "base_y", "base_yaw")
+ARM_JOINTS = ("shoulder_pan", "shoulder_lift", "elbow", "wrist_1", "wrist_2", "wrist_3")
+JOINT_NAMES = BASE_JOINTS + ARM_JOINTS
+ARM_LINKS = (
+    "shoulder_link",
+    "upper_arm_link",
+    "forearm_link",
+    "wrist_1_link",
+    "wrist_2_link",
+    "wrist_3_link",
+)
+
+
+@dataclass(frozen=True)
+class DhLink:
+    """One UR16e link: standard DH row, mass [kg], CoM [m] and inertia at the CoM [kg·m²]
+    expressed in DH frame i, joint position limit [rad], speed limit [rad/s], effort [N·m]."""
+
+    a: float
+    d: float
+    alpha: float
+    mass: float
+    com: tuple[float, float, float]
+    inertia: tuple[float, float, float, float, float, float]  # ixx iyy izz ixy ixz iyz
+    q_limit: float
+    qd_max: float
+    effort: float
+    radius: float  # visual/collision cylinder radius [m]
+
+
+# DH, masses, limits: protocols.md §4 (UR DH article; UR ROS2 description ur16e
+# physical_parameters.yaml and joint_limits.yaml, whose tensors are given in DH-frame axes).
+UR16E = (
+    DhLink(0.0, 0.1807, np.pi / 2, 7.369, (0.0, -0.016, 0.030),
+           (0.03351, 0.03374, 0.02100, 0.00002, -0.00001, 0.00374),
+           2 * np.pi, 2.094, 330.0, 0.075),
+    DhLink(-0.4784, 0.0, 0.0, 10.45, (0.302, 0.0, 0.160),
+           (0.02796, 0.47558, 0.47635, -0.00010, -0.00720, 0.00003),
+           2 * np.pi, 2.094, 330.0, 0.075),
+    DhLink(-0.36, 0.0, 0.0, 4.321, (0.194, 0.0, 0.065),
+           (0.01091, 0.12060, 0.11714, 0.00006, 0.01012, 0.00001),
+           np.pi, 3.142, 150.0, 0.06),
+    DhLink(0.0, 0.17415, np.pi / 2, 2.18, (0.0, -0.009, 0.011),
+           (0.00609, 0.00245, 0.00579, -0.00001, 0.0, 0.00083),
+           2 * np.pi, 3.142, 54.0, 0.05),
+    DhLink(0.0, 0.11985, -np.pi / 2, 2.033, (0.0, 0.018, 0.012),
+           (0.00389, 0.00219, 0.00363, -0.00001, 0.0, -0.00045),
+           2 * np.pi, 3.142, 54.0, 0.05),
+    DhLink(0.0, 0.11655, 0.0, 0.907, (0.0, 0.0, -0.044),
+           (0.00117, 0.00118, 0.00084, 0.0, 0.0, 0.0),
+           2 * np.pi, 3.142, 54.0, 0.045),
+)  # fmt: skip
+
+# SUMMIT-XL STEEL base (protocols.md §5): box size and mass from the public URDF (approximate),
+# speed limits from the base controller config; ground clearance and efforts are ours.
+BASE_SIZE_M = (0.72, 0.61, 0.40)
+BASE_MASS_KG = 125.0
+BASE_CLEARANCE_M = 0.02  # box bottom above the floor: no contact with a ground plane
+BASE_SPEED_MAX = 1.5  # m/s per axis
+BASE_YAW_RATE_MAX = 3.0  # rad/s
+BASE_YAW_ACCELERATION_MAX = 3.0  # rad/s², the base controller's angular acceleration limit
+BASE_TRAVEL_M = 100.0  # ± position range of base_x, base_y
+BASE_FORCE_MAX = 3000.0  # N, base_x / base_y effort (ours)
+BASE_TORQUE_MAX = 1000.0  # N·m, base_yaw effort (ours)
+CARRIAGE_MASS_KG = 0.01  # base_x / base_y intermediate links: numerical, not physical
+
+# Arm mount: DH frame 0 on the top plate, slightly forward of centre, x pointing backward
+# (the UR convention), so shoulder_pan ≈ 0 reaches forward.
+ARM_MOUNT_B = (0.10, 0.0, BASE_CLEARANCE_M + BASE_SIZE_M[2])
+ARM_MOUNT_YAW = np.pi
+# Joint position limits (9) of the URDF, ± these: base x, y [m], yaw [rad], the arm joints [rad].
+JOINT_Q_MAX = np.r_[BASE_TRAVEL_M, BASE_TRAVEL_M, 2 * np.pi, [link.q_limit for link in UR16E]]
+ARM_BASE_MASS_KG = 4.0  # UR ROS description value ("might be incorrect")
+
+# Tool: F/T sensor and handle along the flange z axis (handle CoM matches wrench.handle_com_S).
+SENSOR_MASS_KG = 0.3
+SENSOR_THICKNESS_M = 0.03  # flange → sensor frame S (tool-side face)
+SENSOR_RADIUS_M = 0.04
+HANDLE_MASS_KG = 0.6
+HANDLE_LENGTH_M = 0.12  # cylinder from the sensor face along z_S
+HANDLE_RADIUS_M = 0.02
+HANDLE_GRIP_S = 0.09  # m, grip point (handle frame) along z_S
+
+
+def dh_transform(link: DhLink, theta: float) -> np.ndarray:
+    """Standard DH: ``T_{i-1,i} = Rz(θ) Tz(d) Tx(a) Rx(α)`` (4×4)."""
+    ct, st = np.cos(theta), np.sin(theta)
+    ca, sa = np.cos(link.alpha), np.sin(link.alpha)
+    return np.array(
+        [
+            [ct, -st * ca, st * sa, link.a * ct],
+            [st, ct * ca, -ct * sa, link.a * st],
+            [0.0, sa, ca, link.d],
+            [0.0, 0.0, 0.0, 1.0],
+        ]
+    )
+
+
+def translation(x: float, y: float, z: float) -> np.ndarray:
+    """4×4 pose of a pure translation (x, y, z) [m]."""
+    T = np.eye(4)
+    T[:3, 3] = (x, y, z)
+    return T
+
+
+def _yaw(psi: float) -> np.ndarray:
+    T = np.eye(4)
+    T[:2, :2] = [[np.cos(psi), -np.sin(psi)], [np.sin(psi), np.cos(psi)]]
+    return T
+
+
+T_B_A = translation(*ARM_MOUNT_B) @ _yaw(ARM_MOUNT_YAW)
+T_FLANGE_S = translation(0.0, 0.0, SENSOR_THICKNESS_M)
+T_S_HANDLE = translation(0.0, 0.0, HANDLE_GRIP_S)
+
+
+def T_A_flange(arm_q: np.ndarray) -> np.ndarray:
+    """UR16e flange in DH frame 0 by the DH product ``Π T_{i-1,i}(q_i)``."""
+    T = np.eye(4)
+    for link, theta in zip(UR16E, arm_q, strict=True):
+        T = T @ dh_transform(link, float(theta))
+    return T
+
+
+def T_B_ft_sensor(arm_q: np.ndarray) -> np.ndarray:
+    """Sensor frame S in ``base_link``."""
+    return T_B_A @ T_A_flange(arm_q) @ T_FLANGE_S
+
+
+def T_B_handle(arm_q: np.ndarray) -> np.ndarray:
+    """Handle (grip) frame in ``base_link``."""
+    return T_B_ft_sensor(arm_q) @ T_S_HANDLE
+
+
+def T_W_base(base_q: np.ndarray) -> np.ndarray:
+    """``base_link`` in W for base_q = (x [m], y [m], yaw [rad])."""
+    return translation(base_q[0], base_q[1], 0.0) @ _yaw(base_q[2])
+
+
+def base_q_for_handle(handle_xy_W: np.ndarray, arm_q: np.ndarray, yaw: float = np.pi) -> np.ndarray:
+    """Base (x, y, yaw) that puts the handle at ``handle_xy_W`` [m] with the arm at ``arm_q``.
+
+    ``p_W = p_base + Rz(yaw) p_B`` solved for ``p_base``; the handle height is ``T_B_handle``'s
+    z, set by the arm posture alone.
+    """
+    p_B = T_B_handle(arm_q)[:3, 3]
+    xy = np.asarray(handle_xy_W, dtype=float) - _yaw(yaw)[:2, :2] @ p_B[:2]
+    return np.array([xy[0], xy[1], yaw])
+
+
+# --- URDF text -------------------------------------------------------------------------------
+
+
+def _fmt(values: np.ndarray | tuple[float, ...]) -> str:
+    return " ".join(f"{float(v):.12g}" for v in values)
+
+
+def _rpy(R: np.ndarray) -> np.ndarray:
+    """URDF roll-pitch-yaw of ``R = Rz(yaw) Ry(pitch) Rx(roll)`` (roll = 0 at gimbal lock)."""
+    pitch = np.arcsin(np.clip(-R[2, 0], -1.0, 1.0))
+    if np.hypot(R[2, 1], R[2, 2]) < 1e-9:
+        rpy = np.array([0.0, pitch, np.arctan2(-R[0, 1], R[1, 1])])
+    else:
+        rpy = np.array([np.arctan2(R[2, 1], R[2, 2]), pitch, np.arctan2(R[1, 0], R[0, 0])])
+    rpy[np.abs(rpy) < 1e-15] = 0.0
+    return rpy
+
+
+def _origin(T: np.ndarray) -> str:
+    rpy = _rpy(T[:3, :3])
+    return f'<origin xyz="{_fmt(T[:3, 3])}" rpy="{_fmt(rpy)}"/>'
+
+
+def _inertial(mass: float, T_link_com: np.ndarray, inertia: np.ndarray) -> str:
+    """Inertial block with the tensor diagonalised (PyBullet reads only the diagonal)."""
+    principal, axes = np.linalg.eigh(inertia)
+    if np.linalg.det(axes) < 0:
+        axes[:, 0] = -axes[:, 0]
+    T = T_link_com.copy()
+    T[:3, :3] = T_link_com[:3, :3] @ axes
+    ixx, iyy, izz = principal
+    return (
+        f'<inertial>{_origin(T)}<mass value="{mass:.12g}"/>'
+        f'<inertia ixx="{ixx:.12g}" ixy="0" ixz="0" iyy="{iyy:.12g}" iyz="0" izz="{izz:.12g}"/>'
+        "</inertial>"
+    )
+
+
+def _shape(T: np.ndarray, geometry: str) -> str:
+    return (
+        f"<visual>{_origin(T)}<geometry>{geometry}</geometry></visual>"
+        f"<collision>{_origin(T)}<geometry>{geometry}</geometry></collision>"
+    )
+
+
+def _cylinder(radius: float, length: float) -> str:
+    return f'<cylinder radius="{radius:.12g}" length="{length:.12g}"/>'
+
+
+def _cylinder_inertia(mass: float, radius: float, length: float) -> np.ndarray:
+    """Solid cylinder along z about its centre [kg·m²]."""
+    side = mass * (3 * radius**2 + length**2) / 12
+    return np.diag([side, side, mass * radius**2 / 2])
+
+
+def _box_inertia(mass: float, size: tuple[float, float, float]) -> np.ndarray:
+    x, y, z = size
+    return np.diag([y * y + z * z, x * x + z * z, x * x + y * y]) * mass / 12
+
+
+def _segment_shape(link: DhLink) -> str:
+    """Cylinder from the joint to the next joint origin ``(a, 0, d)`` in the link frame."""
+    shapes = _shape(translation(0.0, 0.0, 0.0), _cylinder(link.radius, 2 * link.radius))
+    if link.d != 0.0:
+        shapes += _shape(translation(0.0, 0.0, link.d / 2), _cylinder(link.radius, abs(link.d)))
+    if link.a != 0.0:
+        T = translation(link.a / 2, 0.0, link.d) @ rot_y(np.pi / 2)
+        shapes += _shape(T, _cylinder(0.8 * link.radius, abs(link.a)))
+    return shapes
+
+
+def rot_y(angle: float) -> np.ndarray:
+    """4×4 pose of a rotation by ``angle`` [rad] about y."""
+    T = np.eye(4)
+    c, s = np.cos(angle), np.sin(angle)
+    T[:3, :3] = [[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]]
+    return T
+
+
+def _link(name: str, body: str = "") -> str:
+    return f'  <link name="{name}">{body}</link>\n'
+
+
+def _joint(
+    name: str,
+    kind: str,
+    parent: str,
+    child: str,
+    T_parent_joint: np.ndarray,
+    axis: str = "",
+    limit: tuple[float, float, float, float] | None = None,
+) -> str:
+    """URDF joint; ``limit`` = (lower, upper, effort, velocity)."""
+    text = f'  <joint name="{name}" type="{kind}"><parent link="{parent}"/><child link="{child}"/>'
+    text += _origin(T_parent_joint)
+    if axis:
+        text += f'<axis xyz="{axis}"/>'
+    if limit is not None:
+        lo, hi, effort, velocity = limit
+        text += (
+            f'<limit lower="{lo:.12g}" upper="{hi:.12g}" effort="{effort:.12g}" '
+            f'velocity="{velocity:.12g}"/>'
+        )
+    return text + "</joint>\n"
+
+
+def _base_urdf() -> str:
+    identity = np.eye(4)
+    carriage = _inertial(CARRIAGE_MASS_KG, identity, np.eye(3) * 1e-4)
+    box_T = translation(0.0, 0.0, BASE_CLEARANCE_M + BASE_SIZE_M[2] / 2)
+    box = f'<box size="{_fmt(BASE_SIZE_M)}"/>'
+    arm_base = _inertial(
+        ARM_BASE_MASS_KG,
+        translation(0, 0, 0.019),
+        _cylinder_inertia(ARM_BASE_MASS_KG, 0.075, 0.038),
+    )
+    xy_limit = (-BASE_TRAVEL_M, BASE_TRAVEL_M, BASE_FORCE_MAX, BASE_SPEED_MAX)
+    return (
+        _link("world")
+        + _joint("base_x", "prismatic", "world", "base_x_link", identity, "1 0 0", xy_limit)
+        + _link("base_x_link", carriage)
+        + _joint("base_y", "prismatic", "base_x_link", "base_y_link", identity, "0 1 0", xy_limit)
+        + _link("base_y_link", carriage)
+        + _joint(
+            "base_yaw",
+            "revolute",
+            "base_y_link",
+            "base_link",
+            identity,
+            "0 0 1",
+            (-2 * np.pi, 2 * np.pi, BASE_TORQUE_MAX, BASE_YAW_RATE_MAX),
+        )  # fmt: skip
+        + _link(
+            "base_link",
+            _inertial(BASE_MASS_KG, box_T, _box_inertia(BASE_MASS_KG, BASE_SIZE_M))
+            + _shape(box_T, box),
+        )
+        + _joint("arm_mount", "fixed", "base_link", "arm_base", T_B_A)
+        + _link("arm_base", arm_base + _shape(translation(0, 0, 0.019), _cylinder(0.075, 0.038)))
+    )
+
+
+def _arm_urdf() -> tuple[str, str, np.ndarray]:
+    """Arm joints and links; returns the text, the last link and its flange transform."""
+    text = ""
+    parent, T_parent_joint = "arm_base", np.eye(4)
+    for name, link_name, link in zip(ARM_JOINTS, ARM_LINKS, UR16E, strict=True):
+        limit = (-link.q_limit, link.q_limit, link.effort, link.qd_max)
+        text += _joint(name, "revolute", parent, link_name, T_parent_joint, "0 0 1", limit)
+        F = dh_transform(link, 0.0)  # link frame → DH frame i
+        ixx, iyy, izz, ixy, ixz, iyz = link.inertia
+        inertia = np.array([[ixx, ixy, ixz], [ixy, iyy, iyz], [ixz, iyz, izz]])
+        T_com = F @ translation(*link.com)
+        text += _link(link_name, _inertial(link.mass, T_com, inertia) + _segment_shape(link))
+        parent, T_parent_joint = link_name, F
+    return text, parent, T_parent_joint
+
+
+def _tool_urdf(parent: str, T_parent_flange: np.ndarray) -> str:
+    sensor_T = translation(0.0, 0.0, -SENSOR_THICKNESS_M / 2)
+    sensor_I = _cylinder_inertia(SENSOR_MASS_KG, SENSOR_RADIUS_M, SENSOR_THICKNESS_M)
+    handle_T = translation(0.0, 0.0, HANDLE_LENGTH_M / 2 - HANDLE_GRIP_S)
+    handle_I = _cylinder_inertia(HANDLE_MASS_KG, HANDLE_RADIUS_M, HANDLE_LENGTH_M)
+    return (
+        _joint("flange_ft", "fixed", parent, "ft_sensor", T_parent_flange @ T_FLANGE_S)
+        + _link(
+            "ft_sensor",
+            _inertial(SENSOR_MASS_KG, sensor_T, sensor_I)
+            + _shape(sensor_T, _cylinder(SENSOR_RADIUS_M, SENSOR_THICKNESS_M)),
+        )
+        + _joint("ft_handle", "fixed", "ft_sensor", "handle", T_S_HANDLE)
+        + _link(
+            "handle",
+            _inertial(HANDLE_MASS_KG, handle_T, handle_I)
+            + _shape(handle_T, _cylinder(HANDLE_RADIUS_M, HANDLE_LENGTH_M)),
+        )
+    )
+
+
+def build_urdf() -> str:
+    """The Kairos URDF text (deterministic: the committed file is exactly this)."""
+    arm, last_link, T_last_flange = _arm_urdf()
+    return (
+        '<?xml version="1.0"?>\n'
+        "<!-- Generated by balancebot.robot.model: do not edit by hand. -->\n"
+        '<robot name="kairos">\n'
+        + _base_urdf()
+        + arm
+        + _tool_urdf(last_link, T_last_flange)
+        + "</robot>\n"
+    )
+
+
+def write_urdf(path: Path = URDF_PATH) -> Path:
+    """Write :func:`build_urdf` to ``path`` (creating its folder)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(build_urdf(), encoding="utf-8")
+    return path
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description="Regenerate the Kairos URDF.")
+    parser.add_argument("path", nargs="?", type=Path, default=URDF_PATH)
+    print(write_urdf(parser.parse_args().path))
+
+
+if __name__ == "__main__":
+    main()
