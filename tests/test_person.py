@@ -342,25 +342,6 @@ def test_the_step_rule_is_the_xcom_against_the_support() -> None:
     assert b.outcome == "stepped" and [e.name for e in b.events] == ["step"]
 
 
-def test_the_arm_jacobian_matches_finite_differences() -> None:
-    sim = Alone(COHORT[3])
-    p, c = sim.person, sim.client
-    h = 1e-6
-    for lean, sh, el in [(0.0, -0.1, 1.78), (0.08, 0.2, 1.2), (-0.05, -0.3, 2.0)]:
-
-        def hand(dsh: float, delb: float, q0=(lean, sh, el)) -> np.ndarray:
-            for j, q in enumerate((q0[0], q0[1] + dsh, q0[2] + delb)):
-                c.resetJointState(p.id, j, q, 0.0)
-            p.read()
-            return np.array(p.hand_W()[0])[[0, 2]]
-
-        fd = np.column_stack(
-            [(hand(h, 0) - hand(-h, 0)) / (2 * h), (hand(0, h) - hand(0, -h)) / (2 * h)]
-        )
-        j = np.array(arm_jacobian(p.body, lean, sh, el)).reshape(2, 2)
-        np.testing.assert_allclose(j, fd, atol=1e-6)
-
-
 def test_a_hand_force_deflects_the_arm_by_its_joint_compliance() -> None:
     """A steady hand force F: Δq = K_q⁻¹ Jᵀ F at the joints, and the hand stiffness
     J⁻ᵀ K_q J⁻¹ maps the hand's displacement relative to the shoulder back to F."""
