@@ -20,7 +20,15 @@ Pose2 = tuple[float, float, float, float]  # (x, y, cos ψ, sin ψ): a horizonta
 
 
 def foot_pose2(T_W_foot: np.ndarray) -> Pose2:
-    """Horizontal pose of a foot in W: ankle (x, y) and the heading of its x axis."""
+    """Horizontal pose of a foot in W: ankle (x, y) and the heading of its x axis.
+
+    A foot at (0.1, 0.2) pointing along y (its heading normalised):
+
+    >>> T = np.eye(4)
+    >>> T[:3, 3], T[:2, 0] = (0.1, 0.2, 0.08), (0.0, 2.0)
+    >>> foot_pose2(T)
+    (0.1, 0.2, 0.0, 1.0)
+    """
     hx, hy = float(T_W_foot[0, 0]), float(T_W_foot[1, 0])
     n = math.hypot(hx, hy)
     if n < 1e-6:
@@ -29,7 +37,13 @@ def foot_pose2(T_W_foot: np.ndarray) -> Pose2:
 
 
 def feet_pose2(left: Pose2, right: Pose2) -> Pose2:
-    """Horizontal pose of F in W: midpoint of the ankles and the mean of the two headings."""
+    """Horizontal pose of F in W: midpoint of the ankles and the mean of the two headings.
+
+    One foot along x, the other along y: F heads at 45° (cos = sin = 1/√2):
+
+    >>> feet_pose2((0.0, 0.1, 1.0, 0.0), (0.0, -0.1, 0.0, 1.0))
+    (0.0, 0.0, 0.7071067811865475, 0.7071067811865475)
+    """
     hc, hs = left[2] + right[2], left[3] + right[3]
     n = math.hypot(hc, hs)
     if n < 1e-6:
@@ -39,7 +53,13 @@ def feet_pose2(left: Pose2, right: Pose2) -> Pose2:
 
 def T_W_F(T_W_foot_left: np.ndarray, T_W_foot_right: np.ndarray) -> np.ndarray:
     """Feet frame F in W (4, 4): origin on the floor midway between the ankles, x the mean
-    horizontal heading of the feet, z up."""
+    horizontal heading of the feet, z up.
+
+    >>> left, right = np.eye(4), np.eye(4)
+    >>> left[:3, 3], right[:3, 3] = (0.5, 0.1, 0.08), (0.5, -0.1, 0.08)
+    >>> T_W_F(left, right)[:3, 3].tolist()  # on the floor between the ankles
+    [0.5, 0.0, 0.0]
+    """
     x, y, c, s = feet_pose2(foot_pose2(T_W_foot_left), foot_pose2(T_W_foot_right))
     T = np.eye(4)
     T[:2, :2] = ((c, -s), (s, c))
@@ -48,19 +68,34 @@ def T_W_F(T_W_foot_left: np.ndarray, T_W_foot_right: np.ndarray) -> np.ndarray:
 
 
 def transform_points(pose: Pose2, pts: list[tuple[float, float]]) -> list[tuple[float, float]]:
-    """Points of a frame into its parent: p' = (x, y) + R(ψ) p, metres."""
+    """Points of a frame into its parent: p' = (x, y) + R(ψ) p, metres.
+
+    A frame at (1, 0) turned by π/2: its x axis points along the parent's y:
+
+    >>> transform_points((1.0, 0.0, 0.0, 1.0), [(1.0, 0.0)])
+    [(1.0, 1.0)]
+    """
     x, y, c, s = pose
     return [(x + c * px - s * py, y + s * px + c * py) for px, py in pts]
 
 
 def invert_pose2(pose: Pose2) -> Pose2:
-    """Inverse of a horizontal pose: (x, y, R) → (−Rᵀ(x, y), Rᵀ)."""
+    """Inverse of a horizontal pose: (x, y, R) → (−Rᵀ(x, y), Rᵀ).
+
+    >>> invert_pose2((1.0, 2.0, 0.0, 1.0))  # at (1, 2), turned by π/2
+    (-2.0, 1.0, 0.0, -1.0)
+    """
     x, y, c, s = pose
     return -(c * x + s * y), s * x - c * y, c, -s
 
 
 def compose_pose2(a: Pose2, b: Pose2) -> Pose2:
-    """Product a ∘ b of horizontal poses (b expressed in a's frame)."""
+    """Product a ∘ b of horizontal poses (b expressed in a's frame).
+
+    >>> pose = (1.0, 2.0, 0.0, 1.0)
+    >>> compose_pose2(pose, invert_pose2(pose))  # the identity
+    (0.0, 0.0, 1.0, 0.0)
+    """
     ax, ay, ac, as_ = a
     bx, by, bc, bs = b
     return ax + ac * bx - as_ * by, ay + as_ * bx + ac * by, ac * bc - as_ * bs, as_ * bc + ac * bs

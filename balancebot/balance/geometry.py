@@ -33,7 +33,13 @@ def _array(pts: list[tuple[float, float]]) -> np.ndarray:
 
 
 def area(poly: Points) -> float:
-    """Signed area [m²] by the shoelace formula: > 0 for a ccw polygon."""
+    """Signed area [m²] by the shoelace formula: > 0 for a ccw polygon.
+
+    >>> area([(0, 0), (1, 0), (1, 1), (0, 1)])
+    1.0
+    >>> area([(0, 0), (0, 1), (1, 1), (1, 0)])  # the same square clockwise
+    -1.0
+    """
     pts = _pts(poly)
     s = 0.0
     x0, y0 = pts[-1]
@@ -44,14 +50,24 @@ def area(poly: Points) -> float:
 
 
 def ensure_ccw(poly: Points) -> np.ndarray:
-    """The polygon with its vertices in ccw order (reversed if it was clockwise)."""
+    """The polygon with its vertices in ccw order (reversed if it was clockwise).
+
+    >>> ensure_ccw([(0, 0), (0, 1), (1, 1), (1, 0)]).tolist()
+    [[1.0, 0.0], [1.0, 1.0], [0.0, 1.0], [0.0, 0.0]]
+    """
     arr = np.asarray(poly, dtype=float).reshape(-1, 2)
     return arr[::-1].copy() if area(arr) < 0 else arr.copy()
 
 
 def is_convex_ccw(poly: Points) -> bool:
     """True for a simple convex polygon listed ccw: ≥ 3 vertices, no repeated neighbours, every
-    turn left or straight (within rounding), the edges winding exactly once, positive area."""
+    turn left or straight (within rounding), the edges winding exactly once, positive area.
+
+    >>> is_convex_ccw([(0, 0), (1, 0), (1, 1), (0, 1)])
+    True
+    >>> is_convex_ccw([(0, 0), (2, 0), (1, 1), (2, 2), (0, 2)])  # a notch at (1, 1)
+    False
+    """
     pts = _pts(poly)
     n = len(pts)
     if n < 3 or not all(math.isfinite(c) for p in pts for c in p):
@@ -74,7 +90,13 @@ def is_convex_ccw(poly: Points) -> bool:
 
 
 def convex_hull(points: Points) -> np.ndarray:
-    """Convex hull (K, 2), ccw, without collinear vertices (Andrew's monotone chain)."""
+    """Convex hull (K, 2), ccw, without collinear vertices (Andrew's monotone chain).
+
+    The inner point (1, 1) and the edge midpoint (1, 0) are dropped:
+
+    >>> convex_hull([(0, 0), (2, 0), (1, 1), (2, 2), (0, 2), (1, 0)]).tolist()
+    [[0.0, 0.0], [2.0, 0.0], [2.0, 2.0], [0.0, 2.0]]
+    """
     return _array(_hull(_pts(points)))
 
 
@@ -102,6 +124,10 @@ class ConvexPolygon:
 
     Edge i: origin ``a_i``, direction ``e_i = a_{i+1} − a_i``, inward unit normal ``n_i``;
     its line is ``n_i · x = c_i``.
+
+    >>> square = ConvexPolygon([(0, 0), (1, 0), (1, 1), (0, 1)])
+    >>> square.signed_distance((0.5, 0.5)), square.signed_distance((2, 0.5))
+    (-0.5, 1.0)
     """
 
     __slots__ = ("vertices", "_lines", "_segments")
@@ -121,7 +147,11 @@ class ConvexPolygon:
             self._segments.append((ax, ay, ex, ey, 1.0 / ll if ll else 0.0))
 
     def line_distances(self, p: Point) -> list[float]:
-        """Signed distance [m] from p to the line of each edge, ``n_i · p − c_i`` (> 0 inside)."""
+        """Signed distance [m] from p to the line of each edge, ``n_i · p − c_i`` (> 0 inside).
+
+        >>> ConvexPolygon([(0, 0), (1, 0), (1, 1), (0, 1)]).line_distances((0.5, 0.25))
+        [0.25, 0.5, 0.75, 0.5]
+        """
         px, py = p[0], p[1]
         return [nx * px + ny * py - c for nx, ny, c in self._lines]
 
@@ -135,7 +165,14 @@ class ConvexPolygon:
         return dx * dx + dy * dy
 
     def edge_distances(self, p: Point) -> list[float]:
-        """Distance [m] from p to each edge segment."""
+        """Distance [m] from p to each edge segment.
+
+        From (2, 0.5) the right edge is 1 away, the bottom and top edges √1.25 (their ends):
+
+        >>> d = ConvexPolygon([(0, 0), (1, 0), (1, 1), (0, 1)]).edge_distances((2, 0.5))
+        >>> [round(x, 3) for x in d]
+        [1.118, 1.0, 1.118, 2.0]
+        """
         px, py = p[0], p[1]
         return [math.sqrt(self._segment_distance2(i, px, py)) for i in range(len(self._lines))]
 
@@ -146,6 +183,11 @@ class ConvexPolygon:
         edge i when p projects onto its segment (the polygon lies in that edge's half-plane),
         else the nearest segment among the edges whose line p violates (the nearest border
         point lies on one of them, convexity); never below ``−d_i``, so the sign is exact.
+
+        Beyond a corner it is the distance to that corner:
+
+        >>> ConvexPolygon([(0, 0), (1, 0), (1, 1), (0, 1)]).signed_distance((2, 2))
+        1.4142135623730951
         """
         d = self.line_distances(p)
         worst = min(d)
@@ -165,7 +207,11 @@ class ConvexPolygon:
         return best if best > -worst else -worst
 
     def nearest_edge(self, p: Point) -> int:
-        """Index i of the edge nearest to p (segment distance)."""
+        """Index i of the edge nearest to p (segment distance).
+
+        >>> ConvexPolygon([(0, 0), (1, 0), (1, 1), (0, 1)]).nearest_edge((0.5, -0.3))
+        0
+        """
         d = self.edge_distances(p)
         return d.index(min(d))
 
@@ -175,6 +221,12 @@ class ConvexPolygon:
         ``p_in`` inside, ``p_out`` on or beyond the border: of the edges whose line the segment
         reaches (d_out ≤ 0 < d_in) the one reached first, at ``t = d_in / (d_in − d_out)``.
         None when the segment reaches no edge line (p_out strictly inside).
+
+        >>> square = ConvexPolygon([(0, 0), (1, 0), (1, 1), (0, 1)])
+        >>> square.exit_edge((0.5, 0.5), (0.5, 1.5))  # up, through the top edge (1, 1)→(0, 1)
+        2
+        >>> square.exit_edge((0.5, 0.5), (0.6, 0.6)) is None
+        True
         """
         best, best_t = None, math.inf
         d_out = self.line_distances(p_out)
@@ -186,29 +238,51 @@ class ConvexPolygon:
 
 def signed_distance(poly: Points, p: Point) -> float:
     """Signed distance [m] from p to the border of a convex ccw polygon: < 0 inside, > 0
-    outside, 0 on the border (see :meth:`ConvexPolygon.signed_distance`)."""
+    outside, 0 on the border (see :meth:`ConvexPolygon.signed_distance`).
+
+    >>> square = [(0, 0), (1, 0), (1, 1), (0, 1)]
+    >>> signed_distance(square, (0.5, 0.75)), signed_distance(square, (0.5, 1.25))
+    (-0.25, 0.25)
+    """
     return ConvexPolygon(poly).signed_distance((float(p[0]), float(p[1])))
 
 
 def contains(poly: Points, p: Point) -> bool:
-    """True when p lies inside the convex ccw polygon or on its border."""
+    """True when p lies inside the convex ccw polygon or on its border.
+
+    >>> square = [(0, 0), (1, 0), (1, 1), (0, 1)]
+    >>> contains(square, (0.5, 0.5)), contains(square, (1.0, 0.5)), contains(square, (1.5, 0.5))
+    (True, True, False)
+    """
     return signed_distance(poly, p) <= 0.0
 
 
 def nearest_edge(poly: Points, p: Point) -> int:
-    """Index i of the edge poly[i]→poly[i+1] nearest to p (segment distance)."""
+    """Index i of the edge poly[i]→poly[i+1] nearest to p (segment distance).
+
+    >>> nearest_edge([(0, 0), (1, 0), (1, 1), (0, 1)], (1.2, 0.5))  # the edge (1, 0)→(1, 1)
+    1
+    """
     return ConvexPolygon(poly).nearest_edge((float(p[0]), float(p[1])))
 
 
 def exit_edge(poly: Points, p_in: Point, p_out: Point) -> int | None:
     """Edge index through which the segment p_in→p_out leaves the convex ccw polygon, or None
-    (see :meth:`ConvexPolygon.exit_edge`)."""
+    (see :meth:`ConvexPolygon.exit_edge`).
+
+    >>> exit_edge([(0, 0), (1, 0), (1, 1), (0, 1)], (0.5, 0.5), (-1.0, 0.5))  # out to the left
+    3
+    """
     q_in, q_out = (float(p_in[0]), float(p_in[1])), (float(p_out[0]), float(p_out[1]))
     return ConvexPolygon(poly).exit_edge(q_in, q_out)
 
 
 def mirror_across_line(p: Point, a: Point, b: Point) -> np.ndarray:
-    """Reflection (2,) of p across the line through a and b: p' = 2·proj(p) − p."""
+    """Reflection (2,) of p across the line through a and b: p' = 2·proj(p) − p.
+
+    >>> mirror_across_line((1, 2), (0, 0), (1, 0)).tolist()  # across the x axis
+    [1.0, -2.0]
+    """
     ax, ay = float(a[0]), float(a[1])
     ex, ey = float(b[0]) - ax, float(b[1]) - ay
     qx, qy = float(p[0]) - ax, float(p[1]) - ay
@@ -248,7 +322,11 @@ def _clip_halfplane(
 def simplify(poly: Points, tol: float) -> np.ndarray:
     """The convex ccw polygon without the vertices lying within ``tol`` [m] of the chord
     between their neighbours (repeated or nearly collinear ones); dropping a vertex of a convex
-    polygon keeps it convex. An empty (0, 2) array when fewer than 3 vertices are left."""
+    polygon keeps it convex. An empty (0, 2) array when fewer than 3 vertices are left.
+
+    >>> simplify([(0, 0), (0.5, 0), (1, 0), (1, 1), (0, 1)], 1e-6).tolist()  # (0.5, 0) goes
+    [[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]]
+    """
     return _tidy(_pts(poly), tol)
 
 
@@ -270,7 +348,14 @@ def _tidy(pts: list[tuple[float, float]], tol: float = _MERGE_M) -> np.ndarray:
 
 def clip_convex(subject: Points, clip: Points) -> np.ndarray:
     """Intersection (K, 2) ccw of two convex ccw polygons (Sutherland–Hodgman); (0, 2) when
-    they do not overlap."""
+    they do not overlap.
+
+    Two unit squares overlapping by a quarter:
+
+    >>> a, b = [(0, 0), (1, 0), (1, 1), (0, 1)], [(0.5, 0.5), (1.5, 0.5), (1.5, 1.5), (0.5, 1.5)]
+    >>> clip_convex(a, b).tolist()
+    [[0.5, 0.5], [1.0, 0.5], [1.0, 1.0], [0.5, 1.0]]
+    """
     out, cpts = _pts(subject), _pts(clip)
     for i in range(len(cpts)):
         out = _clip_halfplane(out, cpts[i], cpts[(i + 1) % len(cpts)], 0.0)
@@ -279,7 +364,13 @@ def clip_convex(subject: Points, clip: Points) -> np.ndarray:
 
 def shrink(poly: Points, margin: float) -> np.ndarray:
     """The convex ccw polygon with every edge moved inward by ``margin`` [m] (the points at
-    least ``margin`` inside); (0, 2) when nothing is left."""
+    least ``margin`` inside); (0, 2) when nothing is left.
+
+    >>> shrink([(0, 0), (2, 0), (2, 2), (0, 2)], 0.5).tolist()
+    [[0.5, 0.5], [1.5, 0.5], [1.5, 1.5], [0.5, 1.5]]
+    >>> shrink([(0, 0), (2, 0), (2, 2), (0, 2)], 1.5).shape
+    (0, 2)
+    """
     pts = _pts(poly)
     out = list(pts)
     for i in range(len(pts)):
@@ -289,7 +380,13 @@ def shrink(poly: Points, margin: float) -> np.ndarray:
 
 def clip_halfplanes(poly: Points, normals: Points, offsets: Sequence[float]) -> np.ndarray:
     """The part of a convex ccw polygon where ``n_k · x ≤ h_k`` for every unit normal n_k and
-    offset h_k [m]; (0, 2) when nothing is left."""
+    offset h_k [m]; (0, 2) when nothing is left.
+
+    The unit square where x ≤ 0.25:
+
+    >>> clip_halfplanes([(0, 0), (1, 0), (1, 1), (0, 1)], [(1.0, 0.0)], [0.25]).tolist()
+    [[0.0, 0.0], [0.25, 0.0], [0.25, 1.0], [0.0, 1.0]]
+    """
     out = _pts(poly)
     for (nx, ny), h in zip(_pts(normals), offsets, strict=True):
         # the line n·x = h, directed so that its left side is n·x ≤ h

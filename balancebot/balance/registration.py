@@ -52,18 +52,33 @@ class RegistrationFit:
 
 
 def pose2(x: float, y: float, yaw_rad: float) -> Pose2:
-    """The planar pose (x, y, cos ψ, sin ψ)."""
+    """The planar pose (x, y, cos ψ, sin ψ).
+
+    >>> pose2(1.0, 2.0, 0.0)
+    (1.0, 2.0, 1.0, 0.0)
+    """
     return x, y, math.cos(yaw_rad), math.sin(yaw_rad)
 
 
 def principal_spread(points: np.ndarray) -> float:
-    """RMS distance [m] of (N, 2) points from their centroid along their main axis."""
+    """RMS distance [m] of (N, 2) points from their centroid along their main axis.
+
+    >>> principal_spread(np.array([(-1.0, 0.0), (1.0, 0.0)]))
+    1.0
+    """
     centred = points - points.mean(axis=0)
     return float(math.sqrt(max(np.linalg.eigvalsh(centred.T @ centred / len(points)))))
 
 
 def residual(T_W_M: Pose2, h_M: np.ndarray, r_W: np.ndarray) -> float:
-    """RMS [m] of ``r_W − T_W_M(h_M)`` over (N, 2) pairs."""
+    """RMS [m] of ``r_W − T_W_M(h_M)`` over (N, 2) pairs.
+
+    Every pair 0.1 m apart in y under the identity:
+
+    >>> residual(pose2(0.0, 0.0, 0.0), np.array([(0.0, 0.0), (1.0, 0.0)]),
+    ...          np.array([(0.0, 0.1), (1.0, 0.1)]))
+    0.1
+    """
     x, y, c, s = T_W_M
     R = np.array(((c, -s), (s, c)))
     misfit = r_W - (h_M @ R.T + (x, y))
@@ -71,7 +86,14 @@ def residual(T_W_M: Pose2, h_M: np.ndarray, r_W: np.ndarray) -> float:
 
 
 def fit_planar(h_M: np.ndarray, r_W: np.ndarray) -> RegistrationFit:
-    """Least-squares ``T_W_M`` mapping the (N, 2) points ``h_M`` onto ``r_W`` (module doc)."""
+    """Least-squares ``T_W_M`` mapping the (N, 2) points ``h_M`` onto ``r_W`` (module doc).
+
+    A segment along x seen along y from (1, 1): turned by π/2, moved by (1, 1):
+
+    >>> fit = fit_planar(np.array([(0.0, 0.0), (1.0, 0.0)]), np.array([(1.0, 1.0), (1.0, 2.0)]))
+    >>> [round(v, 9) for v in fit.T_W_M], fit.yaw_rad, fit.residual_m
+    ([1.0, 1.0, 0.0, 1.0], 1.5707963267948966, 0.0)
+    """
     h_M, r_W = np.asarray(h_M, dtype=float), np.asarray(r_W, dtype=float)
     if h_M.shape != r_W.shape or h_M.ndim != 2 or h_M.shape[1] != 2 or len(h_M) < 2:
         raise ValueError(f"fit_planar needs two (N ≥ 2, 2) arrays, got {h_M.shape}, {r_W.shape}")
@@ -85,7 +107,13 @@ def fit_planar(h_M: np.ndarray, r_W: np.ndarray) -> RegistrationFit:
 
 
 def fit_translation(T_W_M: Pose2, h_M: np.ndarray, r_W: np.ndarray) -> RegistrationFit:
-    """Least-squares translation at the heading of ``T_W_M``: ``t = mean(r − R h)``."""
+    """Least-squares translation at the heading of ``T_W_M``: ``t = mean(r − R h)``.
+
+    >>> fit = fit_translation(pose2(0.0, 0.0, 0.0), np.array([(0.0, 0.0), (1.0, 0.0)]),
+    ...                       np.array([(0.0, 0.2), (1.0, 0.2)]))
+    >>> fit.T_W_M, fit.residual_m
+    ((0.0, 0.2, 1.0, 0.0), 0.0)
+    """
     _, _, c, s = T_W_M
     rotated = h_M @ np.array(((c, -s), (s, c))).T
     t = np.mean(r_W - rotated, axis=0)

@@ -54,6 +54,11 @@ def axis_zoh_gains(m: float, d: float, k: float, dt: float) -> tuple[float, floa
     With ``a = k/m``, ``b = d/m``, ``g = (f − k y)/m`` and f constant over the tick:
     ``Δy = α1 ẏ + γ1 g`` and ``Δẏ = α1 (g − b ẏ) − a γ1 ẏ``. ``α1`` is the velocity impulse
     response at dt, ``γ1`` its integral; both stay exact through k = 0 and critical damping.
+
+    A free mass (d = k = 0) over dt = 0.5 s: ``Δy = ẏ·dt + g·dt²/2``:
+
+    >>> axis_zoh_gains(2.0, 0.0, 0.0, 0.5)
+    (0.5, 0.125)
     """
     if m <= 0.0 or d < 0.0 or k < 0.0:
         raise ValueError(f"admittance needs m > 0, d ≥ 0, k ≥ 0; got m={m}, d={d}, k={k}")

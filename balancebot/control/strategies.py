@@ -88,6 +88,10 @@ def principal_frame(p1_W: np.ndarray) -> np.ndarray:
     """``R_WP = [p1 p2 p3]``: p2 = unit(e_z × p1) (e_x × p1 when p1 is near vertical), p3 = p1 × p2.
 
     For a horizontal p1 this gives p3 = z.
+
+    >>> R_WP = principal_frame(np.array([3.0, 4.0, 0.0]))
+    >>> R_WP[:, 0].tolist(), R_WP[:, 1].tolist(), float(R_WP[2, 2])
+    ([0.6, 0.8, 0.0], [-0.8, 0.6, 0.0], 1.0)
     """
     x1, y1, z1 = p1_W.tolist()
     n1 = math.sqrt(x1 * x1 + y1 * y1 + z1 * z1)
@@ -144,7 +148,14 @@ class Mirror:
 
 
 def inward_normal(edge_W: tuple[np.ndarray, np.ndarray], dz_W: np.ndarray) -> np.ndarray:
-    """(2,) unit normal of the edge line pointing toward the DZ (its vertex mean)."""
+    """(2,) unit normal of the edge line pointing toward the DZ (its vertex mean).
+
+    The right edge of the unit square: inward is −x:
+
+    >>> square = np.array([(0.0, 0.0), (1.0, 0.0), (1.0, 1.0), (0.0, 1.0)])
+    >>> inward_normal((square[1], square[2]), square).tolist()
+    [-1.0, 0.0]
+    """
     (ax, ay), (bx, by) = edge_W[0].tolist(), edge_W[1].tolist()
     length = math.hypot(bx - ax, by - ay)
     nx, ny = -(by - ay) / length, (bx - ax) / length
@@ -160,6 +171,12 @@ def mirror_cop(cop_W: np.ndarray, point_W: np.ndarray, normal_in_W: np.ndarray) 
     ``Δc_p = max(0, −(c_p − a)·n)``: only the distance *outside* the line counts, so a CoP on
     the DZ side of the line (back inside, or inside the border tolerance) yields Δc_p = 0 and
     no push; p1 is always n, the inward normal, never its opposite.
+
+    A CoP 0.2 m below the x axis, the DZ above it:
+
+    >>> m = mirror_cop(np.array([0.5, -0.2]), np.zeros(2), np.array([0.0, 1.0]))
+    >>> m.cop_mirrored_W.tolist(), m.distance_m, m.p1_W.tolist()
+    ([0.5, 0.2], 0.2, [0.0, 1.0, 0.0])
     """
     cx, cy = float(cop_W[0]), float(cop_W[1])
     nx, ny = float(normal_in_W[0]), float(normal_in_W[1])

@@ -64,6 +64,11 @@ def smooth_deadband(vector: np.ndarray, threshold: float) -> np.ndarray:
     """Norm-based C¹ deadband: zero for ‖v‖ ≤ δ, ``(‖v‖ − δ)²/(2δ)`` up to 2δ, ``‖v‖ − 1.5δ`` above.
 
     The direction is kept; ``threshold`` δ = 0 passes the vector unchanged.
+
+    With δ = 1 N: 0.5 N is dropped, 1.5 N gives 0.5²/2, 3 N gives 3 − 1.5:
+
+    >>> [smooth_deadband(np.array([0.0, 0.0, f]), 1.0)[2].item() for f in (0.5, 1.5, 3.0)]
+    [0.0, 0.125, 1.5]
     """
     vector = np.asarray(vector, dtype=float)
     scale = _deadband_scale(math.sqrt(vector.dot(vector)), threshold)
