@@ -12,9 +12,9 @@ import importlib
 import pytest
 
 MODULES = (
-    "balancebot.vec3",
-    "balancebot.balance.geometry",
-    "balancebot.balance.feet",
+    "balancebot.core.vec3",
+    "balancebot.core.geometry",
+    "balancebot.core.feet",
     "balancebot.balance.registration",
     "balancebot.control.admittance",
     "balancebot.control.strategies",

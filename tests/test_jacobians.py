@@ -21,10 +21,10 @@ from balancebot.balance.estimator import BalanceEstimator
 from balancebot.balance.registration import fit_planar, fit_translation, pose2, residual
 from balancebot.control.wholebody import WholeBody
 from balancebot.control.wrench import smooth_deadband
-from balancebot.interfaces import HumanSample, RobotState, Target
-from balancebot.physics import GRAVITY_M_S2 as G
-from balancebot.profiles import BalanceSection, load_robot, load_subject
-from balancebot.robot_model import URDF_PATH, base_q_for_handle
+from balancebot.core.interfaces import HumanSample, RobotState, Target
+from balancebot.core.physics import GRAVITY_M_S2 as G
+from balancebot.core.profiles import BalanceSection, load_robot, load_subject
+from balancebot.robot.model import URDF_PATH, base_q_for_handle
 from balancebot.sim.behaviour import PersonCommand
 from balancebot.sim.person import Person, arm_jacobian
 from balancebot.sim.population import draw_population
