@@ -18,6 +18,7 @@ import pytest
 from balancebot.balance.registration import IDENTITY
 from balancebot.control.wrench import unloaded_reading_S
 from balancebot.core.interfaces import WrenchReading
+from balancebot.core.outcomes import Fault, Mode, Note
 from balancebot.core.profiles import DEFAULT_SUBJECT, load_robot, load_subject
 from balancebot.experiment.bench import synthetic_sample
 from balancebot.robot.model import URDF_PATH, base_q_for_handle
@@ -106,7 +107,7 @@ def test_a_pull_up_then_release_does_not_wind_up_and_the_robot_comes_to_rest() -
     assert np.all(gap <= SAFETY.tracking_bound_m + above + 1e-9)  # never more than the bound
     assert np.max(x_d(pull)[:, 2]) <= z_max + 1e-9
     assert z_max == pytest.approx(handle(pull)[0, 2] + SAFETY.handle_rise_max, abs=0.01)
-    assert any(r.mode == "hold" and "tracking" in r.fault for r in pull)  # persistent → hold
+    assert any(r.mode is Mode.HOLD and r.note == Note(Fault.TRACKING) for r in pull)  # → hold
     after = loop.run(3.0, lambda t: (0.0, 0.0, 0.0))
     assert rest_time_s(after) <= SAFETY.stop_time_s
     posture = commands(after)[round(SAFETY.stop_time_s / DT) :]
@@ -151,7 +152,7 @@ def test_a_short_mocap_dropout_keeps_fsa_support_and_ramps_it_back() -> None:
         mocap=lambda t: not t0 + 0.3 < t < t0 + 0.4,
     )  # fmt: skip
     results = lean + dropout
-    held = [r for r in dropout if r.mode == "hold"]
+    held = [r for r in dropout if r.mode is Mode.HOLD]
     assert held, "a stale mocap must hold"
     support = np.array([_spring_force_x(r) for r in results])
     assert np.min(support[len(lean) - 1 :]) > 0.8 * support[len(lean) - 1]  # support kept

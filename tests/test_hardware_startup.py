@@ -35,8 +35,8 @@ from balancebot.runtime.hardware import (
     startup_checks,
 )
 from balancebot.runtime.kinematic_robot import KinematicRobot
-from balancebot.runtime.loop import Roles
 from balancebot.runtime.preflight import DRY_RUN_WATCHDOG_HZ
+from balancebot.runtime.runner import Roles
 
 LOOPBACK = "127.0.0.1"
 ROBOT = load_robot()

@@ -8,7 +8,6 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from balancebot.control.safety import SafetyFilter
-from balancebot.core.errors import UsageError
 from balancebot.core.profiles import load_robot
 from balancebot.robot.model import UR16E
 
@@ -128,9 +127,9 @@ def test_speed_cap_keeps_the_direction():
 
 def test_bad_tick_or_shape():
     safety = SafetyFilter(PROFILE)
-    with pytest.raises(UsageError):
+    with pytest.raises(ValueError, match="positive tick"):
         safety.filter(np.zeros(9), 0.0)
-    with pytest.raises(UsageError):
+    with pytest.raises(ValueError, match="9 entries"):
         safety.filter(np.zeros(6), DT)
 
 

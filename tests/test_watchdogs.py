@@ -25,8 +25,9 @@ from balancebot.robot.model import (
 )
 from balancebot.runtime.hardware import DRY_RUN_HANDLE_XY_W, Q_MAX, Q_MIN, handle_weight_S
 from balancebot.runtime.kinematic_robot import KinematicRobot
-from balancebot.runtime.loop import ControlTick, LoopSummary, Roles, run_loop
+from balancebot.runtime.loop import ControlTick
 from balancebot.runtime.recording import LOG_COLUMNS, RunLog
+from balancebot.runtime.runner import LoopSummary, Roles, run_loop
 from balancebot.runtime.session import run_session
 
 ROBOT = load_robot()

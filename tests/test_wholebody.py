@@ -8,7 +8,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from balancebot.control.wholebody import WholeBody
-from balancebot.core.errors import IKError, UsageError
+from balancebot.core.errors import IKError
 from balancebot.core.interfaces import RobotState, Target
 from balancebot.core.profiles import load_robot
 from balancebot.robot.model import URDF_PATH, T_B_handle, T_W_base, base_q_for_handle
@@ -80,9 +80,12 @@ def test_tracks_a_moving_target_with_the_base(wb):
 def test_bad_inputs(wb):
     q = start_q()
     T, _ = wb.fk(q)
-    with pytest.raises(IKError):
+    with pytest.raises(IKError) as caught:
         wb.solve(Target(T, np.full(6, np.nan)), RobotState(0.0, q, np.zeros(9)))
-    with pytest.raises(UsageError):
+    # the evidence: the configuration solved from and the target, no solver status (rejected)
+    assert np.array_equal(caught.value.q, q) and np.array_equal(caught.value.T_W_target, T)
+    assert caught.value.status == ""
+    with pytest.raises(ValueError, match="9 entries"):
         wb.solve(Target(T, np.zeros(6)), RobotState(0.0, q[:6], np.zeros(6)))
 
 

@@ -23,12 +23,12 @@ from typing import Literal
 import numpy as np
 
 from balancebot.analysis.runlog import RunLogData
+from balancebot.core.outcomes import Mode
 
 Direction = Literal["fwd", "bwd"]
 Outcome = Literal["reentry", "step", "log_end"]
 DIRECTIONS: tuple[Direction, Direction] = ("fwd", "bwd")
 STEP_EVENT = "step"
-STOP_MODE = "stop"
 
 
 @dataclass(frozen=True)
@@ -125,7 +125,7 @@ def assisted_rows(log: RunLogData) -> int:
     """Rows before the loop's stop (the first ``mode`` = ``stop`` row; all rows without one)."""
     if "mode" not in log:
         return len(log)
-    stop = np.flatnonzero(log["mode"] == STOP_MODE)
+    stop = np.flatnonzero(log["mode"] == Mode.STOP)
     return int(stop[0]) if stop.size else len(log)
 
 

@@ -58,7 +58,7 @@ def matrix_rows(cells: Sequence[CellResult]) -> list[tuple[str, ...]]:
             f"{c.outward_N:.1f}",
             "" if c.rest_after_release_s is None else f"{c.rest_after_release_s:.2f}",
             _rows_lost(c),
-            c.reason.split(":")[0] or "driver error",
+            c.ended,
         )
         for c in cells
     ]

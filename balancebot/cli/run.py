@@ -22,13 +22,15 @@ from balancebot.cli.options import (
 )
 from balancebot.core.errors import DriverError, UsageError
 from balancebot.core.interfaces import RobotState
+from balancebot.core.outcomes import StopReason
 from balancebot.core.profiles import DEFAULT_SUBJECT, load_robot, load_subject
 from balancebot.robot.model import URDF_PATH
 from balancebot.runtime.hardware import dry_run_roles, hardware_roles, startup_checks, stream_counts
-from balancebot.runtime.loop import ControlTick, LoopSummary, Observer, Roles, TickResult
+from balancebot.runtime.loop import ControlTick, TickResult
 from balancebot.runtime.preflight import Rig, format_table, require_all_passed, run_checks
 from balancebot.runtime.realtime import Realtime
 from balancebot.runtime.recording import write_json_atomic
+from balancebot.runtime.runner import LoopSummary, Observer, Roles
 from balancebot.runtime.session import run_session, versions
 from balancebot.viz.skeleton_log import SKELETON_COLUMN, SkeletonColumn
 
@@ -36,7 +38,6 @@ from balancebot.viz.skeleton_log import SKELETON_COLUMN, SkeletonColumn
 #: busy machine can starve for tens of ms: the F/T staleness bound is at least this [s] there.
 #: On the robot the profile's bound (safety.ft_stale_s) applies.
 DRY_RUN_FT_STALE_S = 0.2
-REGISTRATION_REFUSED = "registration:"  # the loop's stop reason when it refuses to start
 
 
 def run_hardware(
@@ -114,7 +115,7 @@ def run_hardware(
         f"faults: {faults}; tick median {summary.tick_us_median:.0f} µs, "
         f"p99 {summary.tick_us_p99:.0f} µs, {summary.overruns} over the period"
     )
-    if summary.reason.startswith(REGISTRATION_REFUSED):  # the run never started: not a success
+    if summary.stop is StopReason.REFUSED:  # the run never started: not a success
         raise DriverError(f"run refused: {summary.reason} (the log of the attempt is kept)")
     return summary
 

@@ -32,7 +32,6 @@ import operator
 
 import numpy as np
 
-from balancebot.core.errors import UsageError
 from balancebot.core.profiles import RobotProfile
 from balancebot.robot.model import (
     BASE_SPEED_MAX,
@@ -108,10 +107,10 @@ class SafetyFilter:
         """The command to send this tick (9), for the requested ``qdot`` over ``dt`` [s]; with
         the measured joint positions ``q`` (9) every joint brakes before its limit."""
         if not (math.isfinite(dt) and dt > 0):
-            raise UsageError(f"safety filter needs a positive tick, got dt = {dt}")
+            raise ValueError(f"safety filter needs a positive tick, got dt = {dt}")
         request = np.asarray(qdot, dtype=float)
         if request.shape != (9,):
-            raise UsageError(f"qdot must have 9 entries, got shape {request.shape}")
+            raise ValueError(f"qdot must have 9 entries, got shape {request.shape}")
         values = request.tolist()
         if not all(map(math.isfinite, values)):
             self.nonfinite_count += 1

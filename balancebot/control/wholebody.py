@@ -35,7 +35,7 @@ import numpy as np
 import pinocchio as pin
 import placo
 
-from balancebot.core.errors import IKError, UsageError
+from balancebot.core.errors import IKError
 from balancebot.core.interfaces import RobotState, Target
 from balancebot.core.profiles import RobotProfile
 from balancebot.robot.model import ARM_JOINTS, JOINT_NAMES
@@ -92,9 +92,7 @@ class WholeBody:
         )
         self._position_task = frame_task.position()
         self._orientation_task = frame_task.orientation()
-        posture_step = self.dt * self._ik.posture_gain  # λ
-        if not 0.0 < posture_step <= 1.0:
-            raise UsageError(f"ik.posture_gain × dt must be in (0, 1], got {posture_step}")
+        posture_step = self.dt * self._ik.posture_gain  # λ ∈ (0, 1]: the profile checks it
         posture = solver.add_joints_task()
         posture.set_joints(dict(zip(ARM_JOINTS, self._ik.preferred_arm_q, strict=True)))
         self._posture_weight = posture_step * self._ik.posture_weight
@@ -118,7 +116,7 @@ class WholeBody:
     def _contiguous(offsets: list[int]) -> slice:
         """The 9 joints' offsets as one slice (the URDF chain order)."""
         if offsets != list(range(offsets[0], offsets[0] + len(offsets))):
-            raise UsageError(f"URDF joints not in chain order {JOINT_NAMES}: offsets {offsets}")
+            raise ValueError(f"URDF joints not in chain order {JOINT_NAMES}: offsets {offsets}")
         return slice(offsets[0], offsets[0] + len(offsets))
 
     def _base_speed_polygon(self) -> tuple[np.ndarray, np.ndarray]:
@@ -181,7 +179,7 @@ class WholeBody:
         """
         q = np.asarray(state.q, dtype=float)
         if q.shape != (9,):
-            raise UsageError(f"RobotState.q must have 9 entries, got shape {q.shape}")
+            raise ValueError(f"RobotState.q must have 9 entries, got shape {q.shape}")
         q_list = q.tolist()
         for value, low, high in zip(q_list, self._q_min_list, self._q_max_list, strict=True):
             if not low <= value <= high:  # rare: clip (NaN stays and is caught below)
@@ -200,7 +198,7 @@ class WholeBody:
         wx, wy, wz = twx + k * wx, twy + k * wy, twz + k * wz
         speed_sq = vx * vx + vy * vy + vz * vz
         if not math.isfinite(sum(q_list) + speed_sq + wx * wx + wy * wy + wz * wz):
-            raise IKError("non-finite measured state or target")  # NaN/inf in state or target
+            raise IKError("non-finite measured state or target", q, target.T_W_d)
         step = self.dt  # [s], shortened so that the hand speed stays within its limit
         if speed_sq > self._hand_speed_sq:
             step *= self._hand_speed / math.sqrt(speed_sq)
@@ -214,5 +212,5 @@ class WholeBody:
         try:
             dq = self._solver.solve(False)
         except RuntimeError as err:
-            raise IKError(f"whole-body QP failed: {err}") from err
+            raise IKError(f"whole-body QP failed: {err}", q, target.T_W_d, str(err)) from err
         return dq[self._v_idx] * self._inv_dt

@@ -235,6 +235,14 @@ class RobotProfile(_Section):
     realtime: RealtimeSection = RealtimeSection()
     drivers: DriversSection = DriversSection()
 
+    @model_validator(mode="after")
+    def _posture_step(self) -> RobotProfile:
+        """The IK's posture drift per tick, λ = ik.posture_gain × control.dt, in (0, 1]."""
+        step = self.ik.posture_gain * self.control.dt
+        if not 0.0 < step <= 1.0:
+            raise ValueError(f"ik.posture_gain × control.dt = {step:g}: must be in (0, 1]")
+        return self
+
 
 class DzSection(_Section):
     polygon: list[tuple[float, float]] = Field(min_length=3)  # m, feet frame, counter-clockwise

@@ -34,7 +34,8 @@ from balancebot.core.errors import UsageError
 from balancebot.core.profiles import DzSection, RobotProfile, SubjectProfile
 from balancebot.experiment.executor import Executor, InProcess, LocalPool, run_ordered
 from balancebot.robot.model import URDF_PATH
-from balancebot.runtime.loop import ControlTick, LoopSummary, Observer, Roles
+from balancebot.runtime.loop import ControlTick
+from balancebot.runtime.runner import LoopSummary, Observer, Roles
 from balancebot.runtime.session import run_session
 from balancebot.sim.person import PersonParams
 from balancebot.sim.plant import Plant

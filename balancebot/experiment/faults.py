@@ -16,6 +16,7 @@ import math
 import tempfile
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from enum import StrEnum
 from pathlib import Path
 from typing import Literal
 
@@ -25,6 +26,7 @@ from balancebot.analysis.runlog import read_run_log
 from balancebot.control.strategies import STRATEGIES
 from balancebot.core.errors import UsageError
 from balancebot.core.feet import Pose2
+from balancebot.core.outcomes import Mode, StopReason
 from balancebot.core.physics import GRAVITY_M_S2 as GRAVITY
 from balancebot.core.profiles import RobotProfile, SubjectProfile
 from balancebot.experiment.campaign import (
@@ -38,7 +40,8 @@ from balancebot.experiment.campaign import (
 from balancebot.experiment.executor import LocalPool, run_ordered
 from balancebot.experiment.sigkill import sigkill_run
 from balancebot.robot.model import URDF_PATH
-from balancebot.runtime.loop import ControlTick, LoopSummary, Roles
+from balancebot.runtime.loop import ControlTick
+from balancebot.runtime.runner import LoopSummary, Roles
 from balancebot.runtime.session import run_session
 from balancebot.sim.faults import (
     EVENT_PREFIX,
@@ -75,6 +78,20 @@ TRUTH_FORCE_X_COLUMN = "true_force_x_N"
 # -- the catalogue ----------------------------------------------------------------------------
 
 
+class CellOutcome(StrEnum):
+    """What a cell of the matrix shows (precedence as in the module docstring)."""
+
+    FELL = "fell"
+    STOPPED = "stopped"
+    HELD = "held"
+    RECOVERED = "recovered"
+    UNRESOLVED = "unresolved"
+    KILLED = "killed"
+    CORRUPT_LOG = "corrupt log"  # sigkill: the log lost lines or the meta its status
+    AT_REST = "at_rest"  # person faults: the robot came to rest after the release …
+    MOVING = "moving"  # … or did not, within safety.stop_time_s
+
+
 @dataclass(frozen=True)
 class FaultSpec:
     """One fault of the matrix: which role misbehaves, how, and when."""
@@ -85,7 +102,7 @@ class FaultSpec:
     ]
     kind: str
     window: Window
-    expect: str  # DESIGN §6: the behaviour the fault must produce
+    expect: CellOutcome  # the behaviour the fault must produce
     description: str
 
 
@@ -100,82 +117,84 @@ def _assist(duration_s: float = math.inf) -> Window:
 FAULTS: dict[str, FaultSpec] = {
     f.name: f
     for f in (
-        FaultSpec("none", "none", "", _quiet(0.0), "recovered", "no fault (the baseline)"),
         FaultSpec(
-            "mocap_dropout_short_quiet", "mocap", "dropout", _quiet(0.05), "recovered",
+            "none", "none", "", _quiet(0.0), CellOutcome.RECOVERED, "no fault (the baseline)"
+        ),
+        FaultSpec(
+            "mocap_dropout_short_quiet", "mocap", "dropout", _quiet(0.05), CellOutcome.RECOVERED,
             "mocap silent 0.05 s in quiet stance (below mocap_stale_s)",
         ),
         FaultSpec(
-            "mocap_dropout_short_assist", "mocap", "dropout", _assist(0.05), "recovered",
+            "mocap_dropout_short_assist", "mocap", "dropout", _assist(0.05), CellOutcome.RECOVERED,
             "mocap silent 0.05 s while assisting",
         ),
         FaultSpec(
-            "mocap_dropout_long_quiet", "mocap", "dropout", _quiet(1.0), "held",
+            "mocap_dropout_long_quiet", "mocap", "dropout", _quiet(1.0), CellOutcome.HELD,
             "mocap silent 1 s in quiet stance",
         ),
         FaultSpec(
-            "mocap_dropout_long_assist", "mocap", "dropout", _assist(1.0), "held",
+            "mocap_dropout_long_assist", "mocap", "dropout", _assist(1.0), CellOutcome.HELD,
             "mocap silent 1 s while assisting",
         ),
         FaultSpec(
-            "mocap_latency", "mocap", "latency", _quiet(), "recovered",
+            "mocap_latency", "mocap", "latency", _quiet(), CellOutcome.RECOVERED,
             "every sample 0.06 s + U(0, 0.03) s late from quiet stance on",
         ),
         FaultSpec(
-            "mocap_restart", "mocap", "restart", _assist(0.3), "held",
+            "mocap_restart", "mocap", "restart", _assist(0.3), CellOutcome.HELD,
             "MVN restarts while assisting: 0.3 s silent, then the counter from 0",
         ),
         FaultSpec(
-            "ft_dropout", "wrench", "dropout", _assist(), "stopped",
+            "ft_dropout", "wrench", "dropout", _assist(), CellOutcome.STOPPED,
             "F/T silent from 0.1 s after the loss of balance",
         ),
         FaultSpec(
-            "ft_spike", "wrench", "spike", _assist(), "stopped",
+            "ft_spike", "wrench", "spike", _assist(), CellOutcome.STOPPED,
             "one F/T reading 2 × force_range beyond the range on f_x",
         ),
         FaultSpec(
-            "ft_nan", "wrench", "nan", _assist(0.05), "stopped",
+            "ft_nan", "wrench", "nan", _assist(0.05), CellOutcome.STOPPED,
             "F/T readings NaN for 0.05 s while assisting",
         ),
         FaultSpec(
-            "ft_stuck", "wrench", "stuck", _assist(), "stopped",
+            "ft_stuck", "wrench", "stuck", _assist(), CellOutcome.STOPPED,
             "F/T repeats one reading (counter still counting) while assisting",
         ),
         FaultSpec(
-            "robot_command_failure", "robot", "raise", _assist(), "stopped",
+            "robot_command_failure", "robot", "raise", _assist(), CellOutcome.STOPPED,
             "robot.command raises DriverError while assisting",
         ),
         FaultSpec(
-            "joint_near_limit", "start", "wrist_3", Window("start", 0.0), "recovered",
+            "joint_near_limit", "start", "wrist_3", Window("start", 0.0), CellOutcome.RECOVERED,
             "wrist_3 starts 0.05 rad inside its lower limit",
         ),
         FaultSpec(
-            "ctrl_c", "clock", "interrupt", _assist(), "stopped",
+            "ctrl_c", "clock", "interrupt", _assist(), CellOutcome.STOPPED,
             "KeyboardInterrupt from the clock's wait while assisting",
         ),
         FaultSpec(
-            "sigkill", "process", "sigkill", Window("start", 3.0), "killed",
+            "sigkill", "process", "sigkill", Window("start", 3.0), CellOutcome.KILLED,
             "balancebot run --sim SIGKILLed after 3 s of loop time",
         ),
         FaultSpec(
-            "mocap_frame_rotated", "world", "rotated", _quiet(0.0), "recovered",
+            "mocap_frame_rotated", "world", "rotated", _quiet(0.0), CellOutcome.RECOVERED,
             "the MVN world turned by π and offset by 1 m from the person's",
         ),
         FaultSpec(
-            "mocap_heading_error", "world", "heading", _quiet(0.0), "recovered",
+            "mocap_heading_error", "world", "heading", _quiet(0.0), CellOutcome.RECOVERED,
             "the MVN heading reset 10° off the person's",
         ),
         FaultSpec(
-            "odometry_drift", "robot", "drift", Window("start", 0.0), "recovered",
+            "odometry_drift", "robot", "drift", Window("start", 0.0), CellOutcome.RECOVERED,
             f"the base odometry turns {math.degrees(ODOMETRY_DRIFT_RAD_S):g}°/s from the start",
         ),
         FaultSpec(
             "release_after_pull", "person", "pull", Window("start", PULL_ONSET_S, PULL_S),
-            "at_rest",
+            CellOutcome.AT_REST,
             f"the person pulls the handle up with {PULL_N:g} N for {PULL_S:g} s, then lets go",
         ),
         FaultSpec(
-            "reexit_other_edge", "mocap", "script", _assist(3.0), "recovered",
+            "reexit_other_edge", "mocap", "script", _assist(3.0), CellOutcome.RECOVERED,
             "the suit reports a forward exit, re-entry and a backward exit within the ramp",
         ),
     )
@@ -208,9 +227,10 @@ class CellResult:
 
     fault: str
     strategy: str
-    expected: str  # the outcome DESIGN §6 asks for
-    outcome: str
-    reason: str  # how the loop ended
+    expected: CellOutcome  # the outcome the safety policy asks for
+    outcome: CellOutcome
+    reason: str  # how the loop ended, in words
+    ended: str  # why, in one word: the stop reason or the fault that stopped the loop
     peak_force_pct_bw: float  # true hand force, % of body weight
     rows_expected: int  # ticks the loop ran (its duration at the control rate)
     rows_logged: int
@@ -323,14 +343,18 @@ def _settle_after_stop(plant: Plant, seconds: float) -> None:
         plant.clock.wait()
 
 
-def _outcome(plant: Plant, summary: LoopSummary, hold_ticks: int) -> str:
+def _stopped_early(summary: LoopSummary) -> bool:
+    return summary.stop not in (StopReason.DONE, StopReason.DURATION)
+
+
+def _outcome(plant: Plant, summary: LoopSummary, hold_ticks: int) -> CellOutcome:
     if any(e.name == "step" for e in plant.events):
-        return "fell"
-    if summary.reason not in ("done", "duration"):
-        return "stopped"
+        return CellOutcome.FELL
+    if _stopped_early(summary):
+        return CellOutcome.STOPPED
     if plant.behaviour.outcome == "recovered":
-        return "held" if hold_ticks else "recovered"
-    return "unresolved"
+        return CellOutcome.HELD if hold_ticks else CellOutcome.RECOVERED
+    return CellOutcome.UNRESOLVED
 
 
 def run_cell(
@@ -365,13 +389,13 @@ def run_cell(
             done=trials.done, extra=trials.extra,
             extra_columns=(*SIM_COLUMNS, TRUTH_FORCE_COLUMN, TRUTH_FORCE_X_COLUMN),
         )  # fmt: skip
-        stopped_early = summary.reason not in ("done", "duration")
+        stopped_early = _stopped_early(summary)
         if stopped_early:
             _settle_after_stop(plant, AFTER_STOP_S)
         log = read_run_log(log_path)
         dt = robot.control.dt
         rows_expected = round(summary.duration_s / dt) + 1
-        holds = int(np.count_nonzero(log["mode"] == "hold"))
+        holds = int(np.count_nonzero(log["mode"] == Mode.HOLD))
         injected = [i for i, f in enumerate(log["fault"]) if EVENT_PREFIX + fault in f]
         limits = np.array(
             [plant.client.getJointInfo(plant.robot_id, j)[9] for j in plant.robot_joints[3:]]
@@ -380,18 +404,16 @@ def run_cell(
         assist = log["f_assist"][np.isfinite(log["f_assist"])]
         rest_s = _rest_after(recorder, trials.released_t, robot.safety.rest_speed)
         outcome = _outcome(plant, summary, holds)
-        if spec.expect == "at_rest":
-            outcome = (
-                "at_rest"
-                if rest_s is not None and rest_s <= robot.safety.stop_time_s
-                else ("moving")
-            )
+        if spec.expect is CellOutcome.AT_REST:
+            at_rest = rest_s is not None and rest_s <= robot.safety.stop_time_s
+            outcome = CellOutcome.AT_REST if at_rest else CellOutcome.MOVING
         return CellResult(
             fault=fault,
             strategy=strategy,
             expected=spec.expect,
             outcome=outcome,
             reason=summary.reason,
+            ended=str(summary.stopped_by or summary.stop or ""),
             peak_force_pct_bw=float(
                 100.0 * np.nanmax(log[TRUTH_FORCE_COLUMN]) / (subject.mass * GRAVITY)
             ),
@@ -443,12 +465,14 @@ def _rest_after(
 def sigkill_cell(strategy: str, out_dir: Path, seed: int = 0) -> CellResult:
     """The ``sigkill`` cell: rows lost against the flush bound (the robot profile's rate)."""
     m = sigkill_run(out_dir, strategy, seed=seed)
+    intact = m.complete_lines and m.meta_status == "running"
     return CellResult(
         fault="sigkill",
         strategy=strategy,
         expected=FAULTS["sigkill"].expect,
-        outcome="killed" if m.complete_lines and m.meta_status == "running" else "corrupt log",
+        outcome=CellOutcome.KILLED if intact else CellOutcome.CORRUPT_LOG,
         reason="SIGKILL",
+        ended="SIGKILL",
         peak_force_pct_bw=math.nan,
         rows_expected=m.rows_logged + m.rows_lost_est,
         rows_logged=m.rows_logged,

@@ -49,8 +49,8 @@ from balancebot.robot.model import (
 )
 from balancebot.runtime.clock import RealTimeClock
 from balancebot.runtime.kinematic_robot import KinematicRobot
-from balancebot.runtime.loop import Roles
 from balancebot.runtime.realtime import die_with_parent
+from balancebot.runtime.runner import Roles
 
 LOOPBACK = "127.0.0.1"
 Q_MAX = JOINT_Q_MAX  # the URDF's joint position limits (9), ± these

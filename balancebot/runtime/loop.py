@@ -14,9 +14,7 @@ Only the objects behind the four roles (mocap, wrench source, robot, clock) diff
 from __future__ import annotations
 
 import math
-import time
-from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -34,24 +32,20 @@ from balancebot.control.strategies import (
 )
 from balancebot.control.wholebody import WholeBody
 from balancebot.control.wrench import WrenchProcessor
-from balancebot.core.errors import BalancebotError, DriverError, IKError
+from balancebot.core.errors import DriverError, IKError
 from balancebot.core.feet import Pose2
 from balancebot.core.interfaces import (
     BalanceState,
-    Clock,
     HumanSample,
-    MocapSource,
-    Robot,
     RobotState,
     Setpoint,
     Target,
     WrenchReading,
-    WrenchSource,
 )
+from balancebot.core.outcomes import HOLD_EVENTS, Fault, Mode, Note
 from balancebot.core.physics import GRAVITY_M_S2 as GRAVITY
 from balancebot.core.profiles import RobotProfile, SubjectProfile
 from balancebot.robot.model import ARM_MOUNT_B, T_S_HANDLE
-from balancebot.runtime.recording import LOG_COLUMNS, RunLog
 
 
 @dataclass(frozen=True)
@@ -64,8 +58,8 @@ class TickResult:
     target: Target
     wrench_W: np.ndarray  # (6,) human wrench on the handle in W
     T_W_handle: np.ndarray  # measured handle pose
-    mode: str  # register | run | hold | stop
-    fault: str  # fault or event at this tick, "" if none
+    mode: Mode
+    note: Note | None  # the fault or hold event of this tick, None if none
     spring_force_W: np.ndarray  # (3,) N: the setpoints' springs and fields on x_d (no damping)
     assist_N: float = math.nan  # the setpoint's force on the handle along the DZ's inward
     # normal of the edge the CoP is outside of (> 0 inward), NaN inside the DZ
@@ -122,7 +116,7 @@ class ControlTick:
         self._T_W_handle = np.eye(4)  # measured this tick
         self._edge_W: tuple[np.ndarray, np.ndarray] | None = None  # of the cached normal
         self._normal_in_W = [1.0, 0.0]
-        self._phase = "run"
+        self._phase = Mode.RUN  # REGISTER at start-up, STOP once the registration refused
         self._last_raw: HumanSample | None = None  # newest sample of the start-up motion
         self._register_until = 0.0
         self._excitation: tuple[np.ndarray, np.ndarray] = (np.eye(4), np.zeros(3))
@@ -144,10 +138,10 @@ class ControlTick:
         yaw = float(state.q[2])
         self._excitation = (np.array(T_W_handle), np.array((math.cos(yaw), math.sin(yaw), 0.0)))
         if self._known_T_W_M is None:
-            self._phase = "register"
+            self._phase = Mode.REGISTER
             self._register_until = t + self.robot.registration.duration_s
         else:
-            self._phase = "run"
+            self._phase = Mode.RUN
 
     def _with_base_estimate(self, state: RobotState) -> RobotState:
         """The state with the base pose from :class:`BaseObserver` (odometry corrected, not
@@ -170,15 +164,15 @@ class ControlTick:
             acceleration_m_s2=self.robot.limits.hand_acceleration,
         )
 
-    def _stuck_check(self, reading: WrenchReading, t: float) -> str:
-        """``"ft_stuck"`` once new readings have repeated one bit-identical wrench for longer
-        than safety.ft_stuck_s: a live sensor's noise changes its counts every sample, so only
-        a frozen sensor (or its driver) repeats them (out-of-range values are caught earlier)."""
+    def _stuck(self, reading: WrenchReading, t: float) -> bool:
+        """True once new readings have repeated one bit-identical wrench for longer than
+        safety.ft_stuck_s: a live sensor's noise changes its counts every sample, so only a
+        frozen sensor (or its driver) repeats them (out-of-range values are caught earlier)."""
         key = reading.wrench_S.tobytes()
         if key != self._stuck_key:
             self._stuck_key, self._stuck_since = key, t
-            return ""
-        return "ft_stuck" if t - self._stuck_since > self.robot.safety.ft_stuck_s else ""
+            return False
+        return t - self._stuck_since > self.robot.safety.ft_stuck_s
 
     def begin_stop(self) -> None:
         self.safety.begin_stop()
@@ -187,18 +181,22 @@ class ControlTick:
     def stopped(self) -> bool:
         return self.safety.stopped
 
-    def _wrench_fault(self, reading: WrenchReading | None, R_W_S: np.ndarray, t: float) -> str:
-        fault = ""
+    def _wrench_fault(
+        self, reading: WrenchReading | None, R_W_S: np.ndarray, t: float
+    ) -> Note | None:
+        """The human wrench in W from ``reading``; the F/T fault it shows, if any."""
+        fault = None
         if reading is not None:
             try:
                 self._wrench_W = self.wrench.update(reading, R_W_S)
             except DriverError as err:
-                fault = f"ft_fault: {err}"
+                fault = Note(Fault.FT_FAULT, str(err))
             if self.wrench.last_good_t == reading.t:
                 self._last_reading_t = t
-            fault = fault or self._stuck_check(reading, t)
-        if not fault and t - self._last_reading_t > self._ft_stale_s:
-            fault = "ft_stale"
+            if fault is None and self._stuck(reading, t):
+                fault = Note(Fault.FT_STUCK)
+        if fault is None and t - self._last_reading_t > self._ft_stale_s:
+            fault = Note(Fault.FT_STALE)
         return fault
 
     def _to_robot_world(
@@ -223,27 +221,30 @@ class ControlTick:
         T_ref[:3, 3] += self.robot.registration.amplitude_m * math.sin(2 * math.pi * phase) * u
         return hold_setpoint(T_ref, self.robot)
 
-    def _finish_registration(self, t: float) -> str:
+    def _finish_registration(self) -> Note | None:
         """End of the start-up motion: the fit, or the reason to refuse the run."""
         fit = self.registration.fit_window()
         reg = self.robot.registration
         if fit is None:
-            return "registration: no hand positions from the mocap during the start-up motion"
-        if fit.spread_m < reg.min_spread_m:
-            return (
-                f"registration: the handle moved {100 * fit.spread_m:.2f} cm RMS, below "
+            refused = "no hand positions from the mocap during the start-up motion"
+        elif fit.spread_m < reg.min_spread_m:
+            refused = (
+                f"the handle moved {100 * fit.spread_m:.2f} cm RMS, below "
                 f"registration.min_spread_m = {100 * reg.min_spread_m:.2f} cm"
             )
-        if fit.residual_m > reg.residual_max_m:
-            return (
-                f"registration: residual {100 * fit.residual_m:.2f} cm RMS above "
+        elif fit.residual_m > reg.residual_max_m:
+            refused = (
+                f"residual {100 * fit.residual_m:.2f} cm RMS above "
                 f"registration.residual_max_m = {100 * reg.residual_max_m:.2f} cm"
             )
-        self._phase = "run"
-        return ""
+        else:
+            self._phase = Mode.RUN
+            return None
+        self._phase = Mode.STOP
+        return Note(Fault.REGISTRATION, refused)
 
-    def _hold_reason(self, balance: BalanceState, target_clamped: bool, t: float) -> str:
-        """Why the loop must hold now ("" for no reason); see the class doc."""
+    def _hold_reason(self, balance: BalanceState, target_clamped: bool, t: float) -> Fault | None:
+        """Why the loop must hold now (None for no reason); see the class doc."""
         if not target_clamped:
             self._clamped_since = None
         elif self._clamped_since is None:
@@ -251,14 +252,14 @@ class ControlTick:
         fit = self.registration.fit
         reg_max_m = self.robot.registration.residual_max_m
         reasons = (
-            ("force_cap", math.hypot(*self._wrench_W[:3].tolist()) > self.force_cap_N),
-            ("registration", self._known_T_W_M is None and fit is not None
+            (Fault.FORCE_CAP, math.hypot(*self._wrench_W[:3].tolist()) > self.force_cap_N),
+            (Fault.REGISTRATION, self._known_T_W_M is None and fit is not None
              and fit.residual_m > reg_max_m),
-            ("tracking", self._clamped_since is not None
+            (Fault.TRACKING, self._clamped_since is not None
              and t - self._clamped_since >= self.robot.safety.tracking_hold_s),
-            ("mocap_stale", not balance.fresh),
+            (Fault.MOCAP_STALE, not balance.fresh),
         )  # fmt: skip
-        return next((name for name, active in reasons if active), "")
+        return next((name for name, active in reasons if active), None)
 
     def step(
         self,
@@ -270,19 +271,18 @@ class ControlTick:
         state = self._with_base_estimate(state)
         T_W_handle, T_W_S = self.wholebody.fk(state.q)
         self._T_W_handle = T_W_handle
-        fault = self._wrench_fault(reading, T_W_S[:3, :3], t)
-        if fault and not self.safety.stopping:
+        note = self._wrench_fault(reading, T_W_S[:3, :3], t)
+        if note is not None and not self.safety.stopping:
             self.safety.begin_stop()
 
-        if self._phase != "run":
-            setpoint, fade, mode = self._excitation_setpoint(t), None, "register"
+        if self._phase is not Mode.RUN:
+            setpoint, fade, mode = self._excitation_setpoint(t), None, Mode.REGISTER
             if sample is not None:
                 self._last_raw = sample
-            if self._phase == "register" and t >= self._register_until:
-                refused = self._finish_registration(t)
-                if refused:
-                    fault = fault or refused
-                    self._phase = "refused"
+            if self._phase is Mode.REGISTER and t >= self._register_until:
+                refused = self._finish_registration()
+                if refused is not None:
+                    note = note or refused
                     self.safety.begin_stop()
                 else:  # fade from the start-up spring into the strategy, from the last sample
                     self._hold = setpoint
@@ -291,51 +291,51 @@ class ControlTick:
         sample_W = self._to_robot_world(sample, T_W_handle, t)
         balance = self.estimator.update(sample_W, t)
         strategy_setpoint = self.strategy.update(balance, T_W_handle, t)
-        if self._phase == "run":
+        if self._phase is Mode.RUN:
             setpoint, fade, mode, event = self._run_setpoint(balance, strategy_setpoint, t)
-            fault = fault or event
+            note = note or event
 
         measured = Measured(T_W_handle, self._arm_base_xy(state.q))
         target = self.admittance.step(self._wrench_W, setpoint, measured, fade)
         self._last_clamped = target.clamped
         try:
             unloaded = math.hypot(*self._wrench_W[:3].tolist()) < self.robot.ik.posture_load_N
-            self.wholebody.hold_posture(mode == "hold" or unloaded)
+            self.wholebody.hold_posture(mode is Mode.HOLD or unloaded)
             qdot = self.wholebody.solve(target, state)
         except IKError as err:
-            fault = fault or f"ik: {err}"
+            note = note or Note(Fault.IK, str(err))
             self.safety.begin_stop()
             qdot = np.zeros(9)
         if self.safety.stopping:
-            mode = "stop"
+            mode = Mode.STOP
         qdot = self.safety.filter(qdot, self.dt, state.q)
         self.base_observer.commanded(qdot)
         return TickResult(
-            qdot, balance, setpoint, target, self._wrench_W, T_W_handle, mode, fault,
+            qdot, balance, setpoint, target, self._wrench_W, T_W_handle, mode, note,
             self.admittance.spring_force_W.copy(),
             self._assist_force_N(balance), self.registration.fit, sample_W,
         )  # fmt: skip
 
     def _run_setpoint(
         self, balance: BalanceState, strategy_setpoint: Setpoint, t: float
-    ) -> tuple[Setpoint, tuple[Setpoint, float] | None, str, str]:
+    ) -> tuple[Setpoint, tuple[Setpoint, float] | None, Mode, Note | None]:
         """``(setpoint, fade, mode, event)`` of the run phase: the strategy, a hold, or a
         crossfade between them (the hold's weight ramps in and out)."""
         reason = self._hold_reason(balance, self._last_clamped, t)
         holding = self._fade.rising
-        if reason and not holding:
+        if reason is not None and not holding:
             self._hold = hold_setpoint(self._hold_anchor(reason, strategy_setpoint), self.robot)
             self._fade.set_rising(True, t)
             holding = True
-        elif not reason and holding:
+        elif reason is None and holding:
             self._fade.set_rising(False, t)
             holding = False
         weight = self._fade.level(t)
-        event = reason if reason in ("force_cap", "registration", "tracking") else ""
+        event = Note(reason) if reason is not None and reason in HOLD_EVENTS else None
         if self._hold is None or (weight == 0.0 and not holding):
             self._hold = None
-            return strategy_setpoint, None, "run", event
-        mode = "hold" if holding else "run"
+            return strategy_setpoint, None, Mode.RUN, event
+        mode = Mode.HOLD if holding else Mode.RUN
         if weight == 1.0:
             return self._hold, None, mode, event
         return self._hold, (strategy_setpoint, 1.0 - weight), mode, event
@@ -353,11 +353,11 @@ class ControlTick:
         fx, fy, _ = self.admittance.spring_force_W.tolist()
         return fx * nx + fy * ny
 
-    def _hold_anchor(self, reason: str, strategy_setpoint: Setpoint) -> np.ndarray:
+    def _hold_anchor(self, reason: Fault, strategy_setpoint: Setpoint) -> np.ndarray:
         """Where a hold holds: the strategy's reference when the mocap is stale (the support the
         person leans on is kept), else the measured handle (the robot stays where it is and
         adds nothing; x_d may be out of reach)."""
-        if reason == "mocap_stale":
+        if reason is Fault.MOCAP_STALE:
             return strategy_setpoint.T_W_ref
         bounds = self.admittance.bounds
         T = np.array(self._T_W_handle)
@@ -372,177 +372,3 @@ class ControlTick:
         c, s = math.cos(yaw), math.sin(yaw)
         mx, my = ARM_MOUNT_B[0], ARM_MOUNT_B[1]
         return np.array((x + c * mx - s * my, y + s * mx + c * my))
-
-
-def log_row(
-    t: float, tick: TickResult, state: RobotState, elbow_rad: float | None, tick_us: float
-) -> list[object]:
-    """The run-log row of one tick: values in the order of recording.LOG_COLUMNS.
-
-    The person's side (CoP, human wrench, handle, reference, x_d) is written in the feet frame F
-    (x the way the person faces, from the mocap), the robot's joints as measured (odometry for
-    the base), the registration as ``T_W_M`` (x, y, yaw) and its residual, and the feet frame
-    as ``T_W_F`` (x, y, yaw), which places the person's side in W.
-    """
-    b = tick.balance
-    fx, fy, c, s = b.T_W_F
-
-    def in_F(p: np.ndarray) -> tuple[float, float, float]:
-        x, y, z = p.tolist()
-        return c * (x - fx) + s * (y - fy), -s * (x - fx) + c * (y - fy), z
-
-    def rotated(v: np.ndarray) -> tuple[float, float, float]:
-        x, y, z = v.tolist()
-        return c * x + s * y, -s * x + c * y, z
-
-    cop_x, cop_y, _ = in_F(np.array((*b.cop_W.tolist(), 0.0)))
-    fit = tick.registration
-    registration = (
-        (fit.T_W_M[0], fit.T_W_M[1], fit.yaw_rad, fit.residual_m)
-        if fit is not None
-        else (None,) * 4
-    )
-    return [
-        t, cop_x, cop_y, int(b.state), b.distance_out_m, b.fresh,
-        *rotated(tick.wrench_W[:3]), *rotated(tick.wrench_W[3:]),
-        *in_F(tick.T_W_handle[:3, 3]),
-        *in_F(tick.setpoint.T_W_ref[:3, 3]),
-        *in_F(tick.target.T_W_d[:3, 3]),
-        tick.setpoint.k_p.item(0), tick.assist_N,
-        *state.q.tolist(),
-        *registration, fx, fy, math.atan2(s, c),
-        elbow_rad, tick.mode, tick.fault, tick_us,
-    ]  # fmt: skip
-
-
-_FAULT_CELL = LOG_COLUMNS.index("fault")
-
-
-@dataclass
-class LoopSummary:
-    """How a loop run ended."""
-
-    ticks: int = 0
-    duration_s: float = 0.0
-    reason: str = ""  # duration | done | fault text | interrupted
-    faults: dict[str, int] = field(default_factory=dict)
-    tick_us_median: float = 0.0
-    tick_us_p99: float = 0.0
-    overruns: int = 0  # ticks whose computation took longer than the control period
-
-
-#: Called after every tick with the loop time [s], the tick's result and the robot state.
-Observer = Callable[[float, TickResult, RobotState], None]
-#: Called after every tick: the values of the session's extra log columns, in their order, and
-#: the events of this tick to note in the ``fault`` column ("" for none).
-Extra = Callable[[], tuple[list[object], str]]
-
-
-@dataclass(frozen=True)
-class Roles:
-    """The four objects the loop talks to (hardware drivers, emulators or the plant)."""
-
-    mocap: MocapSource
-    wrench_source: WrenchSource
-    robot: Robot
-    clock: Clock
-
-
-def run_loop(
-    tick: ControlTick,
-    roles: Roles,
-    log: RunLog,
-    duration_s: float,
-    done: Callable[[], bool] | None = None,
-    extra: Extra | None = None,
-    observe: Observer | None = None,
-    between_ticks: Callable[[], None] | None = None,
-) -> LoopSummary:
-    """Run ticks until ``duration_s``, ``done()`` or a stop; always ends with the robot at rest.
-
-    ``observe(t, result, state)`` is called after every tick (e.g. a live view that decimates
-    itself); ``extra()`` adds the values of the log's columns beyond LOG_COLUMNS;
-    ``between_ticks()`` runs after the command is sent and the row logged, before the wait
-    (housekeeping such as a garbage collection, kept out of the tick's computation).
-
-    Ctrl-C and driver errors start a controlled stop; the loop keeps ticking until the safety
-    filter reports rest, then ``robot.stop()`` is called on every path.
-    """
-    mocap, wrench_source, robot, clock = roles.mocap, roles.wrench_source, roles.robot, roles.clock
-    summary = LoopSummary()
-    tick_us: list[float] = []
-    budget_us = tick.dt * 1e6
-    elbow_rad: float | None = None
-    t_start = clock.now()
-    try:
-        while True:
-            t_clock = clock.now()  # the time base of the streams' arrival stamps
-            t = t_clock - t_start  # the log's time, from the loop's start
-            try:
-                t0 = time.perf_counter()
-                sample = mocap.latest()
-                reading = wrench_source.latest()
-                state = robot.read()
-                result = tick.step(sample, reading, state, t_clock)
-                robot.command(result.qdot)
-                tick_us.append((time.perf_counter() - t0) * 1e6)
-                if tick_us[-1] > budget_us:
-                    summary.overruns += 1
-            except KeyboardInterrupt:
-                _note(summary, "interrupted")
-                tick.begin_stop()
-                continue
-            except BalancebotError as err:  # a driver failed: the drivers' own stop follows
-                summary.reason = f"driver: {err}"
-                _note(summary, "driver")
-                log.write({"t": t, "mode": "stop", "fault": summary.reason})
-                break
-            if observe is not None:
-                observe(t, result, state)
-            if sample is not None and sample.elbow_rad is not None:
-                elbow_rad = sample.elbow_rad
-            row = log_row(t, result, state, elbow_rad, tick_us[-1])
-            if extra is not None:
-                values, event = extra()
-                if event:  # events of the plant or a driver share the fault column
-                    row[_FAULT_CELL] = ";".join(filter(None, (result.fault, event)))
-                row += values
-            log.write_values(row, t)
-            summary.ticks += 1
-            if result.fault:
-                _note(summary, result.fault.split(":")[0])
-                if not summary.reason and result.mode == "stop":
-                    summary.reason = result.fault
-            if tick.stopped:
-                summary.reason = summary.reason or "stopped"
-                break
-            if not tick.safety.stopping:
-                if t >= duration_s:
-                    summary.reason = "duration"
-                    tick.begin_stop()
-                elif done is not None and done():
-                    summary.reason = "done"
-                    tick.begin_stop()
-            if between_ticks is not None:
-                between_ticks()
-            try:
-                clock.wait()
-            except KeyboardInterrupt:
-                _note(summary, "interrupted")
-                tick.begin_stop()
-    finally:
-        try:
-            robot.stop()
-        finally:
-            log.close()
-    summary.duration_s = clock.now() - t_start
-    if tick_us:
-        summary.tick_us_median = float(np.median(tick_us))
-        summary.tick_us_p99 = float(np.percentile(tick_us, 99))
-    return summary
-
-
-def _note(summary: LoopSummary, name: str) -> None:
-    summary.faults[name] = summary.faults.get(name, 0) + 1
-    if name == "interrupted" and not summary.reason:
-        summary.reason = "interrupted"

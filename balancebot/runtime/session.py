@@ -10,7 +10,6 @@ from __future__ import annotations
 import functools
 import platform
 from collections.abc import Callable, Mapping
-from dataclasses import asdict
 from importlib.metadata import version
 from pathlib import Path
 
@@ -19,8 +18,10 @@ import numpy as np
 from balancebot import __version__
 from balancebot.core.errors import DriverError
 from balancebot.core.interfaces import WrenchReading
-from balancebot.runtime.loop import ControlTick, Extra, LoopSummary, Observer, Roles, run_loop
+from balancebot.core.outcomes import StopReason
+from balancebot.runtime.loop import ControlTick
 from balancebot.runtime.recording import LOG_COLUMNS, RunLog, write_json_atomic
+from balancebot.runtime.runner import Extra, LoopSummary, Observer, Roles, run_loop
 
 
 @functools.cache
@@ -73,7 +74,7 @@ def run_session(
     )
     record = {**meta, "versions": versions(), "status": "running", "log": log_path.name}
     write_json_atomic(meta_path, record)
-    summary = LoopSummary(reason="not started")
+    summary = LoopSummary(stop=StopReason.NOT_STARTED)
     try:
         rest = collect_rest_readings(roles, tick.robot.wrench.bias_samples, timeout_s=2.0)
         tick.start(roles.robot.read(), rest, roles.clock.now())
@@ -83,9 +84,9 @@ def run_session(
             between_ticks=between_ticks,
         )  # fmt: skip
     except BaseException as err:
-        summary.reason = f"{type(err).__name__}: {err}"
+        summary.end(StopReason.CRASHED, f"{type(err).__name__}: {err}")
         roles.robot.stop()
         raise
     finally:
-        write_json_atomic(meta_path, {**record, "status": "finished", "summary": asdict(summary)})
+        write_json_atomic(meta_path, {**record, "status": "finished", "summary": summary.as_json()})
     return summary

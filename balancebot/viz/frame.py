@@ -17,6 +17,7 @@ import numpy as np
 
 from balancebot.core.feet import Pose2
 from balancebot.core.interfaces import DzState
+from balancebot.core.outcomes import Mode
 from balancebot.core.physics import GRAVITY_M_S2
 from balancebot.drivers.emulators.xsens import JOINTS, TOE_OFFSET_M, UPRIGHT_W
 from balancebot.drivers.mvn import Segment
@@ -118,10 +119,11 @@ class SceneFrame:
 
 def cop_class(mode: str, state: int) -> int:
     """Index into COP_CLASSES: a stop, a hold (the start-up registration counts as one: no
-    assistance decisions yet), else outside or inside the DZ."""
-    if mode == "stop":
+    assistance decisions yet), else outside or inside the DZ. ``mode``: a :class:`Mode` or
+    its word in a replayed log."""
+    if mode == Mode.STOP:
         return 3
-    if mode in ("hold", "register"):
+    if mode in (Mode.HOLD, Mode.REGISTER):
         return 2
     return 0 if state == DzState.STABLE else 1
 
