@@ -82,7 +82,7 @@ def departures(cells: Sequence[CellResult]) -> list[bool]:
 
 
 def render_table(cells: Sequence[CellResult]) -> Table:
-    """The matrix for the terminal; departures from DESIGN §6 in red."""
+    """The matrix for the terminal; departures from docs/architecture.md#stop-behaviours in red."""
     table = Table(title="Fault matrix (one subject, forward trial)")
     for k, name in enumerate(HEADER):
         table.add_column(name, justify="right" if 4 <= k <= 7 else "left")
@@ -92,7 +92,8 @@ def render_table(cells: Sequence[CellResult]) -> Table:
 
 
 def render_markdown(cells: Sequence[CellResult]) -> str:
-    """The matrix as a Markdown table; departures from DESIGN §6 in bold."""
+    """The matrix as a Markdown table; departures from docs/architecture.md#stop-behaviours in
+    bold."""
     lines = ["| " + " | ".join(HEADER) + " |", "|" + "---|" * len(HEADER)]
     for row, departs in zip(matrix_rows(cells), departures(cells), strict=True):
         if departs:
@@ -127,7 +128,8 @@ def faults(
     workers: int,
     out_dir: Path | None,
 ) -> None:
-    """Inject faults into the simulated session and tabulate what the loop did (DESIGN §6)."""
+    """Inject faults into the simulated session and tabulate what the loop did
+    (docs/architecture.md#stop-behaviours)."""
     robot = load_robot(robot_path)
     names = tuple(s.strip().lower() for s in strategies.split(",") if s.strip())
     config = MatrixConfig(parse_faults(fault_names), names, seed, workers)

@@ -7,8 +7,7 @@ watchdog armed) and the SUMMIT-XL base (its topics checked) behind :class:`Kairo
 by the UR controller. Dry run: the Xsens and
 Net F/T emulators on loopback free ports, streaming from background threads (the loop itself
 stays single-threaded), a :class:`KinematicRobot` stand-in with the handle in front of the
-synthetic person, paced by a :class:`RealTimeClock`. Frames as in DESIGN §3 (W: z up, x the
-way the person faces).
+synthetic person, paced by a :class:`RealTimeClock`. Frames as in docs/conventions.md#frames.
 """
 
 from __future__ import annotations

@@ -14,7 +14,7 @@ import numpy as np
 
 
 class DzState(enum.IntEnum):
-    """Where the CoP is relative to the deadband zone (DESIGN §2.1)."""
+    """Where the CoP is relative to the deadband zone (docs/method.md#conditions)."""
 
     STABLE = 0  # inside the DZ
     BORDER = 1  # condition {1}: the tick the CoP reaches the DZ border
@@ -63,7 +63,8 @@ class RobotState:
 
 @dataclass(frozen=True)
 class BalanceState:
-    """Balance estimate in W (DESIGN §2.1). Polygons are (N, 2) counter-clockwise, metres."""
+    """Balance estimate in W (docs/method.md#balance-state). Polygons are (N, 2) counter-clockwise,
+    metres."""
 
     t: float
     cop_W: np.ndarray  # (2,) CoP estimate: ground projection of the CoM (or the XCoM)
@@ -79,7 +80,7 @@ class BalanceState:
 
 @dataclass(frozen=True)
 class Setpoint:
-    """Admittance reference from the strategy (DESIGN §2.2).
+    """Admittance reference from the strategy (docs/method.md#admittance).
 
     ``M = H diag(m_p) Hᵀ`` etc. with ``H = diag(R_WP, R_WP)``; entries 0–2 translational
     (kg, N·s/m, N/m), 3–5 rotational (kg·m², N·m·s/rad, N·m/rad).

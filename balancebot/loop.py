@@ -1,9 +1,10 @@
-"""The one synchronous control loop (DESIGN §4), shared by hardware, dry runs and simulation.
+"""The one synchronous control loop (docs/architecture.md#one-tick), shared by hardware, dry runs
+and simulation.
 
 Each tick: read the newest mocap sample, F/T reading and joint state → balance estimate →
 strategy setpoint → admittance → whole-body IK → safety filter → command → log → wait.
 Only the objects behind the four roles (mocap, wrench source, robot, clock) differ between
-``run``, ``run --dry-run`` and ``sim``. Stop behaviours follow DESIGN §6:
+``run``, ``run --dry-run`` and ``sim``. Stop behaviours follow docs/architecture.md#stop-behaviours:
 
 - mocap stale → ``hold``: no new decisions, a stiff spring holds the handle where it is;
 - force above the cap → ``hold``;

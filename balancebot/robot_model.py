@@ -52,7 +52,7 @@ class DhLink:
     radius: float  # visual/collision cylinder radius [m]
 
 
-# DH, masses, limits: protocols.md §4 (UR DH article; UR ROS2 description ur16e
+# DH, masses, limits: docs/protocols.md#ur16e-model (UR DH article; UR ROS2 description ur16e
 # physical_parameters.yaml and joint_limits.yaml, whose tensors are given in DH-frame axes).
 UR16E = (
     DhLink(0.0, 0.1807, np.pi / 2, 7.369, (0.0, -0.016, 0.030),
@@ -75,8 +75,9 @@ UR16E = (
            2 * np.pi, 3.142, 54.0, 0.045),
 )  # fmt: skip
 
-# SUMMIT-XL STEEL base (protocols.md §5): box size and mass from the public URDF (approximate),
-# speed limits from the base controller config; ground clearance and efforts are ours.
+# SUMMIT-XL STEEL base (docs/protocols.md#summit-xl-steel-base): box size and mass from the public
+# URDF (approximate), speed limits from the base controller config; ground clearance and efforts are
+# ours.
 BASE_SIZE_M = (0.72, 0.61, 0.40)
 BASE_MASS_KG = 125.0
 BASE_CLEARANCE_M = 0.02  # box bottom above the floor: no contact with a ground plane

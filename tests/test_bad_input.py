@@ -1,5 +1,5 @@
 """Bad input through the real console entry point (``balancebot.cli:main``): one clear line,
-a non-zero exit status, no stack trace (DESIGN §6)."""
+a non-zero exit status, no stack trace (docs/architecture.md#stop-behaviours)."""
 
 from __future__ import annotations
 

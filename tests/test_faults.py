@@ -1,4 +1,5 @@
-"""Fault injection in the simulation (DESIGN §6): every fault through the real loop and plant.
+"""Fault injection in the simulation (docs/architecture.md#stop-behaviours): every fault through the
+real loop and plant.
 
 One calibrated virtual subject, one forward trial per cell, the cells run once for the module
 on two processes; the wrappers themselves are tested on a fake plant.

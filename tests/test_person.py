@@ -91,7 +91,7 @@ def test_de_leva_scaled_body_is_plausible(sex: str) -> None:
     assert body.body_mass_kg + arm + body.feet_mass_kg == pytest.approx(70.0)
     assert 0.50 < body.body_com_m / 1.75 < 0.57  # CoM above the ankle ≈ 0.55 H
     inertia, mass, height = pendulum(body, ArmParams())
-    assert 1.05 < inertia / (mass * height**2) < 1.25  # J ≈ 1.1 m h² (sim_lessons)
+    assert 1.05 < inertia / (mass * height**2) < 1.25  # J ≈ 1.1 m h² (docs/person.md#body)
     length, width = foot_size(1.75, sex)  # type: ignore[arg-type]
     assert 0.22 < length < 0.27 and 0.08 < width < 0.11
     fractions = sum(s.mass_frac * (2 if n in PAIRED else 1) for n, s in DELEVA[sex].items())

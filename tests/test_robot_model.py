@@ -12,7 +12,7 @@ import pytest
 from balancebot import robot_model as rm
 from balancebot.profiles import load_robot
 
-# Independent statement of the UR16e standard DH rows (protocols.md §4.1).
+# Independent statement of the UR16e standard DH rows (docs/protocols.md#ur16e-model).
 DH_A = (0.0, -0.4784, -0.36, 0.0, 0.0, 0.0)
 DH_D = (0.1807, 0.0, 0.0, 0.17415, 0.11985, 0.11655)
 DH_ALPHA = (np.pi / 2, 0.0, 0.0, np.pi / 2, -np.pi / 2, 0.0)

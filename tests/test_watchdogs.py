@@ -1,5 +1,6 @@
-"""DESIGN §6 watchdogs in the real loop: ControlTick + run_loop with fake streams switched off,
-corrupted or overloaded on a stepped clock (no sleeping), the robot a kinematic stand-in."""
+"""The watchdogs of docs/architecture.md#stop-behaviours in the real loop: ControlTick + run_loop
+with fake streams switched off, corrupted or overloaded on a stepped clock (no sleeping), the robot
+a kinematic stand-in."""
 
 from __future__ import annotations
 

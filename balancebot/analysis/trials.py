@@ -1,4 +1,5 @@
-"""Find the trials in a run log: one trial = one loss of balance (DESIGN §2.1, §5).
+"""Find the trials in a run log: one trial = one loss of balance
+(docs/method.md#performance-indices).
 
 A trial starts at the exit, the first tick with ``dz_state`` ≠ 0 (border {1} or outside {2}),
 and ends at the re-entry (the next tick with ``dz_state`` = 0, a success) or at a ``step``

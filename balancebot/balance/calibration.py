@@ -1,4 +1,5 @@
-"""Deadband zone (DZ) calibration from the CoP excursions of voluntary oscillations (DESIGN §2.1).
+"""Deadband zone (DZ) calibration from the CoP excursions of voluntary oscillations
+(docs/method.md#dz-calibration).
 
 All in the feet frame F (origin midway between the ankles on the floor, x forward, y left),
 metres. The DZ is the support-function polygon of the robust extremes: for unit directions

@@ -1,4 +1,5 @@
-"""Balance estimator (DESIGN §2.1): CoP estimate, support polygon, deadband zone, condition.
+"""Balance estimator (docs/method.md#balance-state): CoP estimate, support polygon, deadband zone,
+condition.
 
 Per tick, in W (floor z = 0), metres:
 - CoP estimate ``c_p = (c.x, c.y)``, the ground projection of the CoM; with ``use_xcom`` the

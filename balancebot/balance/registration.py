@@ -1,7 +1,7 @@
 """Registration of the mocap world M to the robot world W (the base's odometry frame).
 
-The two instruments never share a frame (docs: conventions): MVN reports the person in its own
-world, set at its last reset; the base reports itself in its odometry frame, where it booted,
+The two instruments never share a frame (docs/conventions.md#frames): MVN reports the person in its
+own world, set at its last reset; the base reports itself in its odometry frame, where it booted,
 usually facing the person (turned by π). The planar transform ``T_W_M = (x, y, ψ)`` is fitted
 from paired horizontal positions of the same point seen by both: MVN's hand segment ``h_M`` and
 the handle ``r_W`` from the robot's kinematics, while the person holds the handle.

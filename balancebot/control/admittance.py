@@ -1,4 +1,4 @@
-"""6-DoF admittance in the world frame W (DESIGN §2.2).
+"""6-DoF admittance in the world frame W (docs/method.md#admittance).
 
     M ẍ_d + D ẋ_d + K (x_d − x_ref) = λ_h + λ_extra,   M = H diag(m_p) Hᵀ (same for D, K),
     H = diag(R_WP, R_WP),

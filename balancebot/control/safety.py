@@ -1,4 +1,5 @@
-"""Safety filter: the last stage before the motors, independent of the IK (DESIGN §6).
+"""Safety filter: the last stage before the motors, independent of the IK
+(docs/method.md#safety-filter).
 
 Joint velocity command q̇ (9): base ẋ, ẏ [m/s] and ψ̇ [rad/s] in W, then the 6 arm rates [rad/s].
 Each tick, from the previous output ``u⁻``:

@@ -1,4 +1,5 @@
-"""Reference generators (DESIGN §2.3): from the balance state to the admittance setpoint.
+"""Reference generators (docs/method.md#strategies): from the balance state to the admittance
+setpoint.
 
 Each strategy produces only ``(x_ref, R_WP, m_p, d_p, k_p)`` (and, for HWA, a floor) for
 :class:`balancebot.control.admittance.Admittance`. Frames: W (z up); poses 4×4 ``T_W_*``;

@@ -1,4 +1,5 @@
-"""Whole-body IK (DESIGN §2.4): one PlaCo QP over the 9 joints of Kairos, per control tick.
+"""Whole-body IK (docs/method.md#whole-body-ik): one PlaCo QP over the 9 joints of Kairos, per
+control tick.
 
 With the measured q and the handle pose ``x = (p, R) = T_W_handle(q)`` (world frame W):
 

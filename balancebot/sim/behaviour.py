@@ -1,4 +1,5 @@
-"""The simulated person's protocol: calibration and trials as a state machine (DESIGN §5).
+"""The simulated person's protocol: calibration and trials as a state machine
+(docs/person.md#decisions).
 
 The machine sees only what the person has: their own body (CoM projection and its velocity,
 the true CoP, what their feet and the force at their hand can hold), their own limits, the

@@ -1,6 +1,6 @@
-"""The simulated experiment (DESIGN §5): calibrate each virtual subject, then one session per
-strategy in random order, trials alternating forward and backward, every trial through the same
-loop that drives the hardware.
+"""The simulated experiment (docs/person.md#calibration-and-trials): calibrate each virtual subject,
+then one session per strategy in random order, trials alternating forward and backward, every trial
+through the same loop that drives the hardware.
 
 Work is split into tasks that an executor (a local process pool, or a Dask cluster: see
 :mod:`balancebot.sim.executor`) runs in parallel: one calibration per subject, then one task

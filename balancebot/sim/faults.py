@@ -1,4 +1,5 @@
-"""Fault injection in the simulation, and the fault × strategy matrix (DESIGN §6).
+"""Fault injection in the simulation, and the fault × strategy matrix
+(docs/architecture.md#stop-behaviours).
 
 Each fault is a small wrapper around one of the plant's four roles (``mocap``,
 ``wrench_source``, ``robot``, ``clock``) that misbehaves inside a :class:`Window` of time,
@@ -356,7 +357,7 @@ class FaultSpec:
     ]
     kind: str
     window: Window
-    expect: str  # DESIGN §6: the behaviour the fault must produce
+    expect: str  # docs/architecture.md#stop-behaviours: the behaviour the fault must produce
     description: str
 
 
@@ -479,7 +480,7 @@ class CellResult:
 
     fault: str
     strategy: str
-    expected: str  # the outcome DESIGN §6 asks for
+    expected: str  # the outcome docs/architecture.md#stop-behaviours asks for
     outcome: str
     reason: str  # how the loop ended
     peak_force_pct_bw: float  # true hand force, % of body weight

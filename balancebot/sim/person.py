@@ -10,8 +10,8 @@ Ankle torque (on the body, about +y), per physics step, in own control:
 ``τ = J θ̈_r − G(θ_r) − K_int(θ − θ_r) − B_int(θ̇ − θ̇_r) − K_P e(t − τ_d) − K_D ė(t − τ_d) + n``,
 ``e = θ − θ_r``: inertial and gravity feed-forward at the reference lean ``θ_r`` (the person
 knows their body; J about the ankle, centripetal terms neglected), intrinsic stiffness and
-damping about the reference, the delayed neural PD with velocity feed-forward (sim_lessons
-pitfall 1), slow sway noise ``n``.
+damping about the reference, the delayed neural PD with velocity feed-forward
+(docs/person.md#ankle-control), slow sway noise ``n``.
 
 The emulated loss of balance (``cmd.onset_x_m`` finite, lean ``θ_o`` there, ``θ_q`` in quiet
 stance): the person withdraws a fraction ``w`` of the voluntary drive that holds the lean beyond
@@ -68,7 +68,7 @@ class AnkleGains:
 @dataclass(frozen=True)
 class LiteratureSet:
     """An identified ankle-control fit for a body of inertia J about the ankle, mass m, CoM
-    height h (control_sim §4.3)."""
+    height h (docs/person.md#ankle-control)."""
 
     name: str
     inertia_kgm2: float
@@ -130,7 +130,7 @@ class PersonParams:
     loss_intrinsic_frac_mgh: float = 0.40
     loss_reflex_frac_mgh: float = 0.20
     arm: ArmParams = field(default_factory=ArmParams)
-    grip_stiffness_N_m: float = 3000.0  # hand–handle spring (chosen, sim_lessons value)
+    grip_stiffness_N_m: float = 3000.0  # hand–handle spring (chosen: docs/person.md#the-grip)
     grip_damping_Ns_m: float = 100.0
     sway_torque_frac_mgh: float = 0.002  # rms ankle torque noise / (m·g·h)
     sway_corr_s: float = 0.5  # correlation time of that noise [s]

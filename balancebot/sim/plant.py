@@ -1,8 +1,8 @@
 """The PyBullet plant: the robot and the simulated person in one world, serving the loop's
-four roles (``mocap``, ``wrench_source``, ``robot``, ``clock``; DESIGN §4).
+four roles (``mocap``, ``wrench_source``, ``robot``, ``clock``; docs/architecture.md#roles).
 
-Three worlds, as on the real robot (docs: conventions): the plant's world P is the person's feet
-frame F (origin on the floor midway between the ankles, x the way the person faces, z up); the
+Three worlds, as on the real robot (docs/conventions.md#frames): the plant's world P is the person's
+feet frame F (origin on the floor midway between the ankles, x the way the person faces, z up); the
 robot role reports the base in its odometry frame O, the base's pose when the plant starts
 (facing the person, so O is P turned by π and shifted); the mocap role reports the person in
 the MVN world M, placed in P by ``mocap_world_P`` (x, y, yaw; default P itself, MVN reset at
@@ -15,7 +15,7 @@ efforts as max forces, the commanded rates clipped to the URDF speed limits and 
 profile's acceleration limits), standing in front of the person (base yaw π) with the handle
 where the person's hand is at the start. Hand and handle are coupled by a spring–damper computed
 here, ``F = K (p_handle − p_hand) + D (v_handle − v_hand)``, applied +F to the hand and −F to
-the handle (never a rigid constraint: control_sim §2.4).
+the handle (never a rigid constraint: docs/person.md#the-grip).
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""Virtual subjects drawn, seeded, from the study's population (DESIGN §5).
+"""Virtual subjects drawn, seeded, from the study's population (docs/person.md#variability).
 
 Study (Ruiz-Ruiz et al. 2022): 12 healthy adults, 6 women and 6 men, age 29.3 ± 4.4 y,
 mass 65.5 ± 13.2 kg, height 170.7 ± 9.4 cm. Sex-specific values are our choice: men and women
@@ -6,8 +6,8 @@ are offset by ± ``sex_*_offset`` from the pooled mean, the within-sex spread fo
 pooled SD (σ_w² = σ² − offset²), and the 12 drawn values are then rescaled affinely so their
 sample mean and SD equal the study's exactly. Balance parameters are drawn per subject from
 the distributions in :class:`PopulationParams` (each field names its source, or "chosen", or
-"fitted on FSA forward"), ankle gains from a literature set (control_sim §4.3) scaled to the
-subject's body. The fields are plain numbers so that a dotted path
+"fitted on FSA forward"), ankle gains from a literature set (docs/person.md#ankle-control) scaled to
+the subject's body. The fields are plain numbers so that a dotted path
 (``population.decision_mean_s``) names each one.
 """
 
