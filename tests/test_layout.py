@@ -1,7 +1,7 @@
 """The package's layout draws the loop: every import points down the layers or sideways, never
 up, and no module imports itself back through others, not even from inside a function.
 
-Layers, bottom to top (docs/architecture.md#layout): ``core`` (errors, records, profiles,
+Layers, bottom to top (docs/architecture.md#package-layout): ``core`` (errors, records, profiles,
 geometry) → ``robot`` (the robot's model) → ``drivers``, ``balance`` → ``control`` →
 ``runtime`` (the loop, its roles, the run log) → ``sim``, ``analysis`` → ``experiment``,
 ``viz`` → ``cli``. A package may import its own layer's other packages only where the table

@@ -1,4 +1,4 @@
-"""The fault × strategy matrix (docs/architecture.md#faults): the catalogue, one cell, the matrix.
+"""The fault × strategy matrix (docs/architecture.md#stop-behaviours): catalogue, cell, matrix.
 
 A cell runs one forward trial of one subject with one fault injected by the wrappers of
 :mod:`balancebot.sim.faults`; ``sigkill`` is different: a ``balancebot run --sim`` subprocess

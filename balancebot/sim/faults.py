@@ -1,6 +1,6 @@
 """Fault injection in the simulation: wrappers around the plant's roles.
 
-See docs/architecture.md#faults.
+See docs/architecture.md#stop-behaviours.
 
 Each fault is a small wrapper around one of the plant's four roles (``mocap``,
 ``wrench_source``, ``robot``, ``clock``) that misbehaves inside a :class:`Window` of time,
