@@ -34,8 +34,8 @@ from balancebot.runtime.runner import LoopSummary, Observer, Roles
 from balancebot.runtime.session import run_session, versions
 from balancebot.viz.skeleton_log import SKELETON_COLUMN, SkeletonColumn
 
-#: In a dry run the emulated suit and sensor are threads of this process, which the loop and a
-#: busy machine can starve for tens of ms: the F/T staleness bound is at least this [s] there.
+#: In a dry run the emulated suit and sensor run in a process of their own on the same machine,
+#: which a busy machine can delay by tens of ms: the F/T staleness bound is at least this [s].
 #: On the robot the profile's bound (safety.ft_stale_s) applies.
 DRY_RUN_FT_STALE_S = 0.2
 

@@ -1,7 +1,9 @@
 """Typed, frozen records passed between the loop's stages, and the roles the loop talks to.
 
-Frames: W = world (z up, x = the way the person faces), S = F/T sensor, F = feet frame
-(origin midway between the ankles on the floor, x forward, z up). Units SI.
+Frames (docs/conventions.md#frames): W = the robot's world (its odometry frame, z up), M =
+the mocap's world (a sample's ``*_W`` fields are in M until the registration carries them into
+W), S = F/T sensor, F = feet frame (origin midway between the ankles on the floor, x the way
+the person faces, z up). Units SI.
 """
 
 from __future__ import annotations

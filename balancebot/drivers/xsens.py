@@ -6,8 +6,9 @@ the newest complete sample as a :class:`HumanSample`, or None when nothing new i
 Nothing is raised from ``latest()``: malformed datagrams, foreign senders, lost parts, stream
 restarts and socket errors are counted in :attr:`XsensReceiver.stats`.
 
-Frames and units: MVN's Z-up world frame is taken as W (its x axis is the heading MVN fixed at
-its last reset, which must face the way the person faces); positions in m (scaled from cm when
+Frames and units: samples are in MVN's Z-up world M (origin and heading fixed at its last
+reset; the loop's registration carries them into the robot's world W, see
+docs/conventions.md#frames; the fields keep the ``_W`` suffix); positions in m (scaled from cm when
 the stream looks like centimetres), velocities in m/s, the elbow angle in rad. The up axis is
 checked on every sample: the pelvis must be above the feet along +z (a pelvis-to-feet distance
 alone is the same in a Y-up stream); samples of any other orientation are rejected, and

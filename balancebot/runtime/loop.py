@@ -6,10 +6,14 @@ strategy setpoint → admittance → whole-body IK → safety filter → command
 Only the objects behind the four roles (mocap, wrench source, robot, clock) differ between
 ``run``, ``run --dry-run`` and ``sim``. Stop behaviours follow docs/architecture.md#stop-behaviours:
 
-- mocap stale → ``hold``: no new decisions, a stiff spring holds the handle where it is;
-- force above the cap → ``hold``;
-- F/T stale or out of range, IK failure, driver error, Ctrl-C → ``stop``: controlled
-  deceleration to rest, then the loop ends; the log is always closed complete.
+- mocap stale → ``hold`` around the strategy's current reference (the support the person
+  leans on is kept), no new decisions;
+- force above the cap, registration residual above its bound, x_d held at a wind-up bound →
+  ``hold`` around the measured handle;
+- F/T stale, stuck or out of range, IK failure, Ctrl-C → ``stop``: controlled deceleration to
+  rest, then the loop ends; a driver error ends the loop at once and the drivers stop the arm
+  and the base by their own means (:mod:`balancebot.runtime.runner`); the log is always
+  closed complete.
 """
 
 from __future__ import annotations
