@@ -11,6 +11,8 @@ says so (``SIDEWAYS``).
 from __future__ import annotations
 
 import ast
+import subprocess
+import sys
 from pathlib import Path
 
 PACKAGE = Path(__file__).resolve().parents[1] / "balancebot"
@@ -98,3 +100,13 @@ def test_no_import_cycle() -> None:
         if name not in state:
             visit(name, [name])
     assert not cycles, "import cycles:\n" + "\n".join(cycles)
+
+
+def test_the_checkouts_cli_py_runs_the_application() -> None:
+    """``python cli.py`` from a checkout is the ``balancebot`` command."""
+    root = PACKAGE.parent
+    done = subprocess.run(
+        [sys.executable, "cli.py", "--help"], cwd=root, capture_output=True, text=True, timeout=60
+    )
+    assert done.returncode == 0, done.stderr
+    assert "sim" in done.stdout and "Balance assistance" in done.stdout
