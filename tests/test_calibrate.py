@@ -17,7 +17,8 @@ from balancebot.cli.calibrate import calibrate
 from balancebot.core.errors import DriverError
 from balancebot.core.geometry import signed_distance
 from balancebot.core.profiles import load_robot, load_subject
-from balancebot.drivers.emulators.xsens import SyntheticPerson, XsensEmulator
+from balancebot.drivers.emulators.synthetic_person import SyntheticPerson
+from balancebot.drivers.emulators.xsens import XsensEmulator
 
 LOOPBACK, OTHER_LOOPBACK = "127.0.0.1", "127.0.0.2"
 PERSON = SyntheticPerson("sway")  # CoP 10 cm forward, 5 cm backward, 8 cm to either side

@@ -30,7 +30,7 @@ from balancebot.core.profiles import (
     load_subject,
 )
 from balancebot.drivers import rdt
-from balancebot.drivers.emulators.xsens import SyntheticPerson
+from balancebot.drivers.emulators.synthetic_person import SyntheticPerson
 from balancebot.drivers.mvn import (
     HEADER,
     QUATERNION_NORM_TOLERANCE,

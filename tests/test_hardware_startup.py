@@ -20,8 +20,9 @@ from balancebot.drivers import base as base_driver
 from balancebot.drivers import ur as ur_driver
 from balancebot.drivers.emulators.netft import NetFTEmulator
 from balancebot.drivers.emulators.rosbridge import RosbridgeEmulator
+from balancebot.drivers.emulators.synthetic_person import SyntheticPerson
 from balancebot.drivers.emulators.ur import RtdeEmulator
-from balancebot.drivers.emulators.xsens import SyntheticPerson, XsensEmulator
+from balancebot.drivers.emulators.xsens import XsensEmulator
 from balancebot.drivers.ur import URFlangeWrench
 from balancebot.robot.model import base_q_for_handle
 from balancebot.runtime.hardware import (

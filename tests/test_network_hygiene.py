@@ -14,7 +14,8 @@ from balancebot.cli.emulate import emulate_netft, emulate_xsens
 from balancebot.core.profiles import NetftEndpoint, XsensEndpoint
 from balancebot.drivers import rdt
 from balancebot.drivers.emulators.netft import NetFTEmulator
-from balancebot.drivers.emulators.xsens import SyntheticPerson, XsensEmulator
+from balancebot.drivers.emulators.synthetic_person import SyntheticPerson
+from balancebot.drivers.emulators.xsens import XsensEmulator
 from balancebot.drivers.mvn import build_center_of_mass, build_pose_quaternion
 from balancebot.drivers.netft import NetFTClient
 from balancebot.drivers.xsens import XsensReceiver

@@ -16,7 +16,7 @@ from balancebot.balance.registration import IDENTITY
 from balancebot.core.interfaces import HumanSample, WrenchReading
 from balancebot.core.physics import GRAVITY_M_S2 as GRAVITY
 from balancebot.core.profiles import load_robot, load_subject
-from balancebot.drivers.emulators.xsens import SyntheticPerson
+from balancebot.drivers.emulators.synthetic_person import SyntheticPerson
 from balancebot.robot.model import (
     T_S_HANDLE,
     URDF_PATH,

@@ -17,7 +17,8 @@ from polling import poll
 from balancebot.cli.emulate import emulate_xsens
 from balancebot.core.errors import DriverError
 from balancebot.core.profiles import XsensEndpoint
-from balancebot.drivers.emulators.xsens import MOTIONS, SyntheticPerson, XsensEmulator
+from balancebot.drivers.emulators.synthetic_person import MOTIONS, SyntheticPerson
+from balancebot.drivers.emulators.xsens import XsensEmulator
 from balancebot.drivers.mvn import (
     JointAngle,
     SegmentPose,

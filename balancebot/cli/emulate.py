@@ -8,7 +8,8 @@ import contextlib
 import click
 
 from balancebot.drivers.emulators.netft import NetFTEmulator
-from balancebot.drivers.emulators.xsens import MOTIONS, SyntheticPerson, XsensEmulator
+from balancebot.drivers.emulators.synthetic_person import MOTIONS, SyntheticPerson
+from balancebot.drivers.emulators.xsens import XsensEmulator
 
 
 @click.command("xsens")

@@ -32,7 +32,8 @@ from balancebot.core.profiles import (
 )
 from balancebot.drivers.base import SummitBase
 from balancebot.drivers.emulators.netft import NetFTEmulator
-from balancebot.drivers.emulators.xsens import Motion, SyntheticPerson, XsensEmulator
+from balancebot.drivers.emulators.synthetic_person import Motion, SyntheticPerson
+from balancebot.drivers.emulators.xsens import XsensEmulator
 from balancebot.drivers.kairos import KairosRobot
 from balancebot.drivers.netft import NetFTClient, check_sensor_counts
 from balancebot.drivers.ur import RtdeLibrary, URArm, URClock, URFlangeWrench

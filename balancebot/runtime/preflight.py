@@ -24,8 +24,9 @@ from balancebot.core.profiles import RobotProfile
 from balancebot.drivers.base import SummitBase
 from balancebot.drivers.emulators.netft import NetFTEmulator
 from balancebot.drivers.emulators.rosbridge import RosbridgeEmulator
+from balancebot.drivers.emulators.synthetic_person import SyntheticPerson
 from balancebot.drivers.emulators.ur import RtdeEmulator
-from balancebot.drivers.emulators.xsens import SyntheticPerson, XsensEmulator
+from balancebot.drivers.emulators.xsens import XsensEmulator
 from balancebot.drivers.netft import NetFTClient, counts_mismatch, fetch_counts_per_unit
 from balancebot.drivers.ur import RtdeLibrary, URArm, URFlangeWrench
 from balancebot.drivers.xsens import XsensReceiver

@@ -19,7 +19,7 @@ from balancebot.core.feet import Pose2
 from balancebot.core.interfaces import DzState
 from balancebot.core.outcomes import Mode
 from balancebot.core.physics import GRAVITY_M_S2
-from balancebot.drivers.emulators.xsens import JOINTS, TOE_OFFSET_M, UPRIGHT_W
+from balancebot.drivers.emulators.synthetic_person import JOINTS, TOE_OFFSET_M, UPRIGHT_W
 from balancebot.drivers.mvn import Segment
 
 if TYPE_CHECKING:
