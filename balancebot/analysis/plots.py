@@ -16,6 +16,7 @@ from balancebot.analysis.indices import INDEX_LABELS, TrialResult
 from balancebot.analysis.runlog import RunLogData
 from balancebot.analysis.statistics import PairedSignTest, stars, strategy_order
 from balancebot.analysis.trials import DIRECTIONS, Trial
+from balancebot.balance.calibration import CalibrationResult
 
 
 def dz_limits_x(log: RunLogData, trials: Sequence[Trial]) -> tuple[float | None, float | None]:
@@ -159,3 +160,29 @@ def save_figure(fig: Figure, out_path: Path | str) -> Path:
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=110)
     return path
+
+
+def plot_calibration(result: CalibrationResult, subject_id: str, path: Path) -> Path:
+    """PNG of the CoP trace with the DZ and the support polygon, feet frame F, in cm."""
+    fig = Figure(figsize=(6.4, 6.4), layout="constrained")
+    ax = fig.add_subplot()
+    cop_cm, dz_cm, support_cm = (100.0 * a for a in (result.cop_F, result.dz_F, result.support_F))
+    ax.fill(*_closed(support_cm).T, color="0.92", label="support polygon")
+    ax.plot(*_closed(support_cm).T, color="0.4", lw=1.0)
+    ax.plot(*cop_cm.T, color="tab:blue", lw=0.6, alpha=0.7, label="CoP (CoM ground projection)")
+    ax.fill(*_closed(dz_cm).T, color="tab:green", alpha=0.25, label="deadband zone")
+    ax.plot(*_closed(dz_cm).T, color="tab:green", lw=1.5)
+    ax.plot(0.0, 0.0, "k+", ms=10, label="ankle midpoint")
+    ax.set_aspect("equal")
+    ax.set_xlabel("x forward [cm] (feet frame)")
+    ax.set_ylabel("y left [cm] (feet frame)")
+    ax.set_title(f"Calibration of {subject_id}: {len(cop_cm)} samples")
+    ax.grid(True, lw=0.3)
+    ax.legend(loc="best", fontsize="small")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=120)
+    return path
+
+
+def _closed(polygon: np.ndarray) -> np.ndarray:
+    return np.vstack([polygon, polygon[:1]])

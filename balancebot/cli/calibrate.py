@@ -14,22 +14,20 @@ from __future__ import annotations
 import math
 import re
 import time
-from collections.abc import Callable, Mapping
-from dataclasses import dataclass
+from collections.abc import Mapping
 from pathlib import Path
 
 import click
-import numpy as np
-from matplotlib.figure import Figure
 from pydantic import ValidationError
 from rich.console import Console
 from rich.live import Live
 from rich.text import Text
 
+from balancebot.analysis.plots import plot_calibration
 from balancebot.balance.anthropometry import foot_size
-from balancebot.balance.calibration import CalibrationRecorder, CalibrationResult, Excursions
+from balancebot.balance.calibration import CalibrationRecorder, Excursions
 from balancebot.cli.options import robot_option
-from balancebot.core.errors import DriverError, UsageError
+from balancebot.core.errors import UsageError
 from balancebot.core.geometry import area
 from balancebot.core.profiles import (
     PROFILES_DIR,
@@ -38,69 +36,12 @@ from balancebot.core.profiles import (
     load_robot,
     write_subject,
 )
-from balancebot.drivers.xsens import XsensReceiver, XsensStats
+from balancebot.drivers.xsens import XsensReceiver
+from balancebot.runtime.calibration import Recording, record_oscillations
 
 NO_SAMPLE_TIMEOUT_S = 3.0  # no sample at all this long after the start → error
 FEEDBACK_PERIOD_S = 0.1  # live line refresh
-POLL_S = 0.002  # sleep between socket drains when nothing arrived
 SUBJECT_ID = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]*")  # also the profile's file name
-
-Progress = Callable[[float, Excursions], None]  # elapsed s, excursions so far
-
-
-@dataclass(frozen=True)
-class Recording:
-    """What the receiver loop collected: the calibration trace and the stream's health."""
-
-    result: CalibrationResult
-    stance_width_m: float  # median ankle-to-ankle distance over the recording
-    duration_s: float  # from the first sample to the last
-    stats: XsensStats
-
-
-def record_oscillations(
-    receiver: XsensReceiver,
-    recorder: CalibrationRecorder,
-    duration_s: float,
-    progress: Progress,
-    no_sample_timeout_s: float,
-) -> Recording:
-    """Drain ``receiver`` into ``recorder`` for ``duration_s`` from the first sample.
-
-    Raises :class:`DriverError` when no sample arrives within ``no_sample_timeout_s``.
-    """
-    start = now = time.monotonic()
-    first: float | None = None
-    stances: list[float] = []
-    while first is None or now - first < duration_s:
-        sample = receiver.latest()
-        now = time.monotonic()
-        if sample is not None:
-            first = now if first is None else first
-            excursions = recorder.ingest(sample)
-            stances.append(math.dist(sample.T_W_foot_left[:2, 3], sample.T_W_foot_right[:2, 3]))
-            progress(now - first, excursions)
-        elif first is None and now - start > no_sample_timeout_s:
-            raise DriverError(_no_samples_message(receiver, no_sample_timeout_s))
-        else:
-            time.sleep(POLL_S)
-    return Recording(
-        result=recorder.finish(),
-        stance_width_m=float(np.median(stances)),
-        duration_s=time.monotonic() - first,
-        stats=receiver.stats,
-    )
-
-
-def _no_samples_message(receiver: XsensReceiver, timeout_s: float) -> str:
-    stats = receiver.stats
-    return (
-        f"no Xsens MVN sample on UDP port {receiver.port} within {timeout_s:g} s (heard "
-        f"{stats.received} datagrams: {sum(stats.malformed.values())} malformed, "
-        f"{sum(stats.rejected.values())} samples rejected; {stats.foreign} from other senders): "
-        "start the MVN network streamer (position + quaternion, joint angles, centre of mass) "
-        "to this computer, or check --xsens and drivers.xsens in the robot profile"
-    )
 
 
 class LiveFeedback:
@@ -133,32 +74,6 @@ def feedback_line(elapsed_s: float, duration_s: float, excursions: Excursions) -
         line.append(f"{value:.1f}", style="bold")
     line.append(" cm")
     return line
-
-
-def plot_calibration(result: CalibrationResult, subject_id: str, path: Path) -> Path:
-    """PNG of the CoP trace with the DZ and the support polygon, feet frame F, in cm."""
-    fig = Figure(figsize=(6.4, 6.4), layout="constrained")
-    ax = fig.add_subplot()
-    cop_cm, dz_cm, support_cm = (100.0 * a for a in (result.cop_F, result.dz_F, result.support_F))
-    ax.fill(*_closed(support_cm).T, color="0.92", label="support polygon")
-    ax.plot(*_closed(support_cm).T, color="0.4", lw=1.0)
-    ax.plot(*cop_cm.T, color="tab:blue", lw=0.6, alpha=0.7, label="CoP (CoM ground projection)")
-    ax.fill(*_closed(dz_cm).T, color="tab:green", alpha=0.25, label="deadband zone")
-    ax.plot(*_closed(dz_cm).T, color="tab:green", lw=1.5)
-    ax.plot(0.0, 0.0, "k+", ms=10, label="ankle midpoint")
-    ax.set_aspect("equal")
-    ax.set_xlabel("x forward [cm] (feet frame)")
-    ax.set_ylabel("y left [cm] (feet frame)")
-    ax.set_title(f"Calibration of {subject_id}: {len(cop_cm)} samples")
-    ax.grid(True, lw=0.3)
-    ax.legend(loc="best", fontsize="small")
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=120)
-    return path
-
-
-def _closed(polygon: np.ndarray) -> np.ndarray:
-    return np.vstack([polygon, polygon[:1]])
 
 
 def summary_lines(recording: Recording, subject: SubjectProfile) -> list[str]:
