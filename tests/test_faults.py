@@ -24,13 +24,11 @@ from balancebot.cli.faults import departures, faults, render_markdown
 from balancebot.core.errors import UsageError
 from balancebot.core.interfaces import HumanSample
 from balancebot.core.profiles import load_robot
+from balancebot.experiment.fault_catalogue import ASSIST_DELAY_S, FAULTS, parse_faults
 from balancebot.experiment.faults import (
-    ASSIST_DELAY_S,
-    FAULTS,
     TRUTH_FORCE_X_COLUMN,
     CellResult,
     first_subject,
-    parse_faults,
     run_cell,
     run_cells,
 )

@@ -24,14 +24,8 @@ from balancebot.cli.options import (
     workers_option,
 )
 from balancebot.core.profiles import load_robot
-from balancebot.experiment.faults import (
-    DEFAULT_STRATEGIES,
-    FAULTS,
-    CellResult,
-    MatrixConfig,
-    parse_faults,
-    run_matrix,
-)
+from balancebot.experiment.fault_catalogue import DEFAULT_STRATEGIES, FAULTS, parse_faults
+from balancebot.experiment.faults import CellResult, MatrixConfig, run_matrix
 from balancebot.runtime.recording import write_json_atomic
 
 HEADER = (
