@@ -25,6 +25,7 @@ from balancebot.drivers.emulators.ur import RtdeEmulator
 from balancebot.drivers.emulators.xsens import XsensEmulator
 from balancebot.drivers.ur import URFlangeWrench
 from balancebot.robot.model import base_q_for_handle
+from balancebot.runtime.dry_run_rig import DRY_RUN_WATCHDOG_HZ
 from balancebot.runtime.hardware import (
     ARM_Q_TOLERANCE_RAD,
     DRY_RUN_HANDLE_XY_W,
@@ -36,7 +37,6 @@ from balancebot.runtime.hardware import (
     startup_checks,
 )
 from balancebot.runtime.kinematic_robot import KinematicRobot
-from balancebot.runtime.preflight import DRY_RUN_WATCHDOG_HZ
 from balancebot.runtime.runner import Roles
 
 LOOPBACK = "127.0.0.1"

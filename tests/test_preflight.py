@@ -10,10 +10,10 @@ from test_bad_input import cli  # the console entry point: exit status, text, no
 
 from balancebot.core.errors import DriverError
 from balancebot.core.profiles import load_robot
+from balancebot.runtime.dry_run_rig import dry_run_rig
 from balancebot.runtime.preflight import (
     CHECKS,
     CheckRow,
-    dry_run_rig,
     format_table,
     require_all_passed,
     run_checks,

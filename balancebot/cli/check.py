@@ -10,7 +10,8 @@ import click
 from balancebot.cli.options import robot_option
 from balancebot.core.errors import DriverError
 from balancebot.core.profiles import load_robot
-from balancebot.runtime.preflight import LISTEN_S, Rig, dry_run_rig, format_table, run_checks
+from balancebot.runtime.dry_run_rig import dry_run_rig
+from balancebot.runtime.preflight import LISTEN_S, Rig, format_table, run_checks
 
 
 @click.command("check")
