@@ -10,7 +10,7 @@ import enum
 from dataclasses import dataclass
 from typing import Protocol
 
-import numpy as np
+from balancebot.types import FloatArray
 
 
 class DzState(enum.IntEnum):
@@ -31,16 +31,16 @@ class HumanSample:
 
     t: float
     counter: int
-    com_W: np.ndarray  # (3,) m
-    T_W_foot_left: np.ndarray  # (4, 4)
-    T_W_foot_right: np.ndarray  # (4, 4)
-    com_vel_W: np.ndarray | None = None  # (3,) m/s, when the stream carries it
+    com_W: FloatArray  # (3,) m
+    T_W_foot_left: FloatArray  # (4, 4)
+    T_W_foot_right: FloatArray  # (4, 4)
+    com_vel_W: FloatArray | None = None  # (3,) m/s, when the stream carries it
     elbow_rad: float | None = None  # elbow flexion of the arm holding the handle
     # Position (3,) of the hand segment that holds the handle, in the mocap world, m: paired
     # with the handle from the robot's kinematics to register the mocap world to the robot's.
-    hand_W: np.ndarray | None = None
+    hand_W: FloatArray | None = None
     # Positions (23, 3) of MVN's segments in its segment order, m, for the live view.
-    segments_W: np.ndarray | None = None
+    segments_W: FloatArray | None = None
 
 
 @dataclass(frozen=True)
@@ -49,7 +49,7 @@ class WrenchReading:
 
     t: float
     counter: int
-    wrench_S: np.ndarray  # (6,)
+    wrench_S: FloatArray  # (6,)
 
 
 @dataclass(frozen=True)
@@ -57,8 +57,8 @@ class RobotState:
     """Measured joint state: q (9) = base_x [m], base_y [m], base_yaw [rad], 6 arm joints [rad]."""
 
     t: float
-    q: np.ndarray  # (9,)
-    qd: np.ndarray  # (9,)
+    q: FloatArray  # (9,)
+    qd: FloatArray  # (9,)
 
 
 @dataclass(frozen=True)
@@ -66,12 +66,12 @@ class BalanceState:
     """Balance estimate in W (DESIGN §2.1). Polygons are (N, 2) counter-clockwise, metres."""
 
     t: float
-    cop_W: np.ndarray  # (2,) CoP estimate: ground projection of the CoM (or the XCoM)
-    support_W: np.ndarray  # (N, 2) support polygon
-    dz_W: np.ndarray  # (M, 2) deadband zone in W
+    cop_W: FloatArray  # (2,) CoP estimate: ground projection of the CoM (or the XCoM)
+    support_W: FloatArray  # (N, 2) support polygon
+    dz_W: FloatArray  # (M, 2) deadband zone in W
     state: DzState
     distance_out_m: float  # signed distance to the DZ border, > 0 outside
-    edge_W: tuple[np.ndarray, np.ndarray] | None  # DZ edge (a, b) the CoP is outside of
+    edge_W: tuple[FloatArray, FloatArray] | None  # DZ edge (a, b) the CoP is outside of
     fresh: bool  # False when the mocap is stale: no new assistance decision
     # Feet frame F in W as (x [m], y [m], cos ψ, sin ψ): the person's frame (x forward)
     T_W_F: tuple[float, float, float, float] = (0.0, 0.0, 1.0, 0.0)
@@ -85,12 +85,12 @@ class Setpoint:
     (kg, N·s/m, N/m), 3–5 rotational (kg·m², N·m·s/rad, N·m/rad).
     """
 
-    T_W_ref: np.ndarray  # (4, 4)
-    R_WP: np.ndarray  # (3, 3) principal frame, columns p1 p2 p3
-    m_p: np.ndarray  # (6,)
-    d_p: np.ndarray  # (6,)
-    k_p: np.ndarray  # (6,)
-    wrench_extra_W: np.ndarray | None = None  # (6,) added force field, N and N·m
+    T_W_ref: FloatArray  # (4, 4)
+    R_WP: FloatArray  # (3, 3) principal frame, columns p1 p2 p3
+    m_p: FloatArray  # (6,)
+    d_p: FloatArray  # (6,)
+    k_p: FloatArray  # (6,)
+    wrench_extra_W: FloatArray | None = None  # (6,) added force field, N and N·m
     # Unilateral floor on the admittance state (HWA): below ``floor_z_W`` the admittance adds
     # F_z = max(0, floor_stiffness·(floor_z_W − z_d) − floor_damping·ż_d); needs p3 = z.
     floor_z_W: float | None = None  # m, None = no floor
@@ -102,8 +102,8 @@ class Setpoint:
 class Target:
     """Desired handle pose and twist in W from the admittance: ``x_d``, ``ẋ_d = [v; ω]``."""
 
-    T_W_d: np.ndarray  # (4, 4)
-    twist_W: np.ndarray  # (6,)
+    T_W_d: FloatArray  # (4, 4)
+    twist_W: FloatArray  # (6,)
     clamped: bool = False  # a wind-up bound held x_d back this tick
 
 
@@ -120,7 +120,7 @@ class WrenchSource(Protocol):
 class Robot(Protocol):
     def read(self) -> RobotState: ...
 
-    def command(self, qdot: np.ndarray) -> None:
+    def command(self, qdot: FloatArray) -> None:
         """Joint velocities (9): base (ẋ, ẏ, ψ̇) in W and 6 arm joint rates."""
 
     def stop(self) -> None:

@@ -27,6 +27,7 @@ from balancebot.balance.geometry import clip_convex, clip_halfplanes, shrink, si
 from balancebot.errors import UsageError
 from balancebot.interfaces import HumanSample
 from balancebot.profiles import SubjectProfile
+from balancebot.types import FloatArray
 
 MIN_SAMPLES = 10
 # m: DZ vertices this close to the chord of their neighbours are dropped, so that the polygon
@@ -35,13 +36,13 @@ SIMPLIFY_M = 1e-4
 
 
 def deadband_zone(
-    cop_F: np.ndarray,
-    support_F: np.ndarray,
+    cop_F: FloatArray,
+    support_F: FloatArray,
     quantile: float = 0.98,
     n_directions: int = 16,
     margin: float = 0.0,
     lateral_half_width: float | None = None,
-) -> np.ndarray:
+) -> FloatArray:
     """DZ (K, 2), convex ccw, in F [m] from calibration CoP samples ``cop_F`` (N, 2), clipped
     to ``support_F`` (M, 2, ccw) shrunk by ``margin`` [m]. ``n_directions`` ≥ 3 evenly spaced
     directions starting at +x; ``quantile`` in (0.5, 1].
@@ -94,10 +95,10 @@ class Excursions:
 class CalibrationResult:
     """Outcome of a calibration: the DZ and the trace it came from, feet frame F, metres."""
 
-    dz_F: np.ndarray  # (K, 2) convex ccw
-    support_F: np.ndarray  # (M, 2) support polygon common to the whole recording
-    t: np.ndarray  # (N,) s, sample arrival times
-    cop_F: np.ndarray  # (N, 2) CoP estimate (CoM ground projection)
+    dz_F: FloatArray  # (K, 2) convex ccw
+    support_F: FloatArray  # (M, 2) support polygon common to the whole recording
+    t: FloatArray  # (N,) s, sample arrival times
+    cop_F: FloatArray  # (N, 2) CoP estimate (CoM ground projection)
     excursions: Excursions
 
 
@@ -108,7 +109,7 @@ class CalibrationRecorder:
         self._outline = foot_outline(subject)
         self._t: list[float] = []
         self._cop_F: list[tuple[float, float]] = []
-        self._support_F: np.ndarray | None = None
+        self._support_F: FloatArray | None = None
         self._max: tuple[float, ...] | None = None  # largest +x, −x, +y, −y so far, m
 
     def ingest(self, sample: HumanSample) -> Excursions:

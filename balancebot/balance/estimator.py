@@ -36,6 +36,7 @@ from balancebot.errors import UsageError
 from balancebot.interfaces import BalanceState, DzState, HumanSample
 from balancebot.physics import GRAVITY_M_S2 as G
 from balancebot.profiles import BalanceSection, SubjectProfile
+from balancebot.types import FloatArray
 
 MIN_PENDULUM_M = 0.2  # m, floor on the XCoM pendulum length l (guards against bad CoM heights)
 VEL_FILTER_TAU_S = 0.03  # s, low-pass time constant of the finite-difference CoM velocity
@@ -43,7 +44,7 @@ FEET_MOVE_TOL = 2e-4  # m (ankle x, y) and unitless (foot x axis x, y): below it
 EDGE_SWITCH_M = 0.005  # m, hysteresis of the re-anchoring to another violated edge
 
 
-def _frozen(arr: np.ndarray) -> np.ndarray:
+def _frozen(arr: FloatArray) -> FloatArray:
     """The array made read-only: successive states share it until it is replaced."""
     arr.flags.writeable = False
     return arr
@@ -73,7 +74,7 @@ class BalanceEstimator:
         self._last_inside: tuple[float, float] | None = None
         self._condition = DzState.STABLE
         self._edge: int | None = None
-        self._edge_W: tuple[np.ndarray, np.ndarray] | None = None
+        self._edge_W: tuple[FloatArray, FloatArray] | None = None
 
         self._place_nominal_feet()
         self._d = self._dz.signed_distance(self._cop)
@@ -91,10 +92,10 @@ class BalanceEstimator:
         self._support_W_arr = _frozen(support_hull(left, right, self._outline))
         self._edge_W = None if self._edge is None else self._edge_pair(self._edge)
 
-    def _edge_pair(self, i: int) -> tuple[np.ndarray, np.ndarray]:
+    def _edge_pair(self, i: int) -> tuple[FloatArray, FloatArray]:
         return self._dz_W_arr[i], self._dz_W_arr[(i + 1) % len(self._dz_F)]
 
-    def _update_feet(self, T_left: np.ndarray, T_right: np.ndarray) -> None:
+    def _update_feet(self, T_left: FloatArray, T_right: FloatArray) -> None:
         """Recompute the DZ and support polygon in W when an ankle or heading moved."""
         key = (
             T_left.item(0, 3),

@@ -15,11 +15,12 @@ import numpy as np
 
 from balancebot.balance.geometry import convex_hull
 from balancebot.profiles import SubjectProfile
+from balancebot.types import FloatArray
 
 Pose2 = tuple[float, float, float, float]  # (x, y, cos ψ, sin ψ): a horizontal pose
 
 
-def foot_pose2(T_W_foot: np.ndarray) -> Pose2:
+def foot_pose2(T_W_foot: FloatArray) -> Pose2:
     """Horizontal pose of a foot in W: ankle (x, y) and the heading of its x axis."""
     hx, hy = float(T_W_foot[0, 0]), float(T_W_foot[1, 0])
     n = math.hypot(hx, hy)
@@ -37,7 +38,7 @@ def feet_pose2(left: Pose2, right: Pose2) -> Pose2:
     return 0.5 * (left[0] + right[0]), 0.5 * (left[1] + right[1]), hc / n, hs / n
 
 
-def T_W_F(T_W_foot_left: np.ndarray, T_W_foot_right: np.ndarray) -> np.ndarray:
+def T_W_F(T_W_foot_left: FloatArray, T_W_foot_right: FloatArray) -> FloatArray:
     """Feet frame F in W (4, 4): origin on the floor midway between the ankles, x the mean
     horizontal heading of the feet, z up."""
     x, y, c, s = feet_pose2(foot_pose2(T_W_foot_left), foot_pose2(T_W_foot_right))
@@ -74,20 +75,20 @@ def foot_outline(subject: SubjectProfile) -> list[tuple[float, float]]:
     return [(heel, -w), (toe, -w), (toe, w), (heel, w)]
 
 
-def support_hull(left: Pose2, right: Pose2, outline: list[tuple[float, float]]) -> np.ndarray:
+def support_hull(left: Pose2, right: Pose2, outline: list[tuple[float, float]]) -> FloatArray:
     """Support polygon (N, 2), ccw: convex hull of both feet's outlines placed at their poses."""
     return convex_hull(transform_points(left, outline) + transform_points(right, outline))
 
 
 def support_polygon_W(
-    T_W_foot_left: np.ndarray, T_W_foot_right: np.ndarray, subject: SubjectProfile
-) -> np.ndarray:
+    T_W_foot_left: FloatArray, T_W_foot_right: FloatArray, subject: SubjectProfile
+) -> FloatArray:
     """Support polygon (N, 2) in W, ccw: convex hull of both feet's heel and toe corners."""
     left, right = foot_pose2(T_W_foot_left), foot_pose2(T_W_foot_right)
     return support_hull(left, right, foot_outline(subject))
 
 
-def nominal_support_F(subject: SubjectProfile) -> np.ndarray:
+def nominal_support_F(subject: SubjectProfile) -> FloatArray:
     """Support polygon (N, 2) in F, ccw, for parallel feet ``stance_width`` apart (ankle to
     ankle), the left foot at y = +stance_width/2."""
     half = 0.5 * subject.stance_width

@@ -15,8 +15,10 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from balancebot.types import FloatArray
+
 Point = Sequence[float]
-Points = np.ndarray | Sequence[Sequence[float]]
+Points = FloatArray | Sequence[Sequence[float]]
 
 _EPS = 1e-12
 _MERGE_M = 1e-9  # m, vertices closer than this are one
@@ -28,7 +30,7 @@ def _pts(poly: Points) -> list[tuple[float, float]]:
     return [(float(x), float(y)) for x, y in rows]
 
 
-def _array(pts: list[tuple[float, float]]) -> np.ndarray:
+def _array(pts: list[tuple[float, float]]) -> FloatArray:
     return np.array(pts, dtype=float).reshape(-1, 2)
 
 
@@ -43,7 +45,7 @@ def area(poly: Points) -> float:
     return 0.5 * s
 
 
-def ensure_ccw(poly: Points) -> np.ndarray:
+def ensure_ccw(poly: Points) -> FloatArray:
     """The polygon with its vertices in ccw order (reversed if it was clockwise)."""
     arr = np.asarray(poly, dtype=float).reshape(-1, 2)
     return arr[::-1].copy() if area(arr) < 0 else arr.copy()
@@ -73,7 +75,7 @@ def is_convex_ccw(poly: Points) -> bool:
     return abs(winding - 2.0 * math.pi) < 1e-6 and area(pts) > tol
 
 
-def convex_hull(points: Points) -> np.ndarray:
+def convex_hull(points: Points) -> FloatArray:
     """Convex hull (K, 2), ccw, without collinear vertices (Andrew's monotone chain)."""
     return _array(_hull(_pts(points)))
 
@@ -207,7 +209,7 @@ def exit_edge(poly: Points, p_in: Point, p_out: Point) -> int | None:
     return ConvexPolygon(poly).exit_edge(q_in, q_out)
 
 
-def mirror_across_line(p: Point, a: Point, b: Point) -> np.ndarray:
+def mirror_across_line(p: Point, a: Point, b: Point) -> FloatArray:
     """Reflection (2,) of p across the line through a and b: p' = 2·proj(p) − p."""
     ax, ay = float(a[0]), float(a[1])
     ex, ey = float(b[0]) - ax, float(b[1]) - ay
@@ -245,14 +247,14 @@ def _clip_halfplane(
     return out
 
 
-def simplify(poly: Points, tol: float) -> np.ndarray:
+def simplify(poly: Points, tol: float) -> FloatArray:
     """The convex ccw polygon without the vertices lying within ``tol`` [m] of the chord
     between their neighbours (repeated or nearly collinear ones); dropping a vertex of a convex
     polygon keeps it convex. An empty (0, 2) array when fewer than 3 vertices are left."""
     return _tidy(_pts(poly), tol)
 
 
-def _tidy(pts: list[tuple[float, float]], tol: float = _MERGE_M) -> np.ndarray:
+def _tidy(pts: list[tuple[float, float]], tol: float = _MERGE_M) -> FloatArray:
     """Convex hull of pts, simplified with ``tol`` (see :func:`simplify`)."""
     kept = _hull(pts)
     changed = True
@@ -268,7 +270,7 @@ def _tidy(pts: list[tuple[float, float]], tol: float = _MERGE_M) -> np.ndarray:
     return _array(kept) if len(kept) >= 3 and area(kept) > _EPS**2 else np.empty((0, 2))
 
 
-def clip_convex(subject: Points, clip: Points) -> np.ndarray:
+def clip_convex(subject: Points, clip: Points) -> FloatArray:
     """Intersection (K, 2) ccw of two convex ccw polygons (Sutherland–Hodgman); (0, 2) when
     they do not overlap."""
     out, cpts = _pts(subject), _pts(clip)
@@ -277,7 +279,7 @@ def clip_convex(subject: Points, clip: Points) -> np.ndarray:
     return _tidy(out)
 
 
-def shrink(poly: Points, margin: float) -> np.ndarray:
+def shrink(poly: Points, margin: float) -> FloatArray:
     """The convex ccw polygon with every edge moved inward by ``margin`` [m] (the points at
     least ``margin`` inside); (0, 2) when nothing is left."""
     pts = _pts(poly)
@@ -287,7 +289,7 @@ def shrink(poly: Points, margin: float) -> np.ndarray:
     return _tidy(out)
 
 
-def clip_halfplanes(poly: Points, normals: Points, offsets: Sequence[float]) -> np.ndarray:
+def clip_halfplanes(poly: Points, normals: Points, offsets: Sequence[float]) -> FloatArray:
     """The part of a convex ccw polygon where ``n_k · x ≤ h_k`` for every unit normal n_k and
     offset h_k [m]; (0, 2) when nothing is left."""
     out = _pts(poly)

@@ -29,6 +29,7 @@ import numpy as np
 
 from balancebot.balance.feet import Pose2
 from balancebot.interfaces import HumanSample
+from balancebot.types import FloatArray
 
 IDENTITY: Pose2 = (0.0, 0.0, 1.0, 0.0)
 #: A full refit replaces the heading only when it leaves at most this fraction of the
@@ -56,13 +57,13 @@ def pose2(x: float, y: float, yaw_rad: float) -> Pose2:
     return x, y, math.cos(yaw_rad), math.sin(yaw_rad)
 
 
-def principal_spread(points: np.ndarray) -> float:
+def principal_spread(points: FloatArray) -> float:
     """RMS distance [m] of (N, 2) points from their centroid along their main axis."""
     centred = points - points.mean(axis=0)
     return float(math.sqrt(max(np.linalg.eigvalsh(centred.T @ centred / len(points)))))
 
 
-def residual(T_W_M: Pose2, h_M: np.ndarray, r_W: np.ndarray) -> float:
+def residual(T_W_M: Pose2, h_M: FloatArray, r_W: FloatArray) -> float:
     """RMS [m] of ``r_W − T_W_M(h_M)`` over (N, 2) pairs."""
     x, y, c, s = T_W_M
     R = np.array(((c, -s), (s, c)))
@@ -70,7 +71,7 @@ def residual(T_W_M: Pose2, h_M: np.ndarray, r_W: np.ndarray) -> float:
     return float(math.sqrt(np.mean(np.sum(misfit * misfit, axis=1))))
 
 
-def fit_planar(h_M: np.ndarray, r_W: np.ndarray) -> RegistrationFit:
+def fit_planar(h_M: FloatArray, r_W: FloatArray) -> RegistrationFit:
     """Least-squares ``T_W_M`` mapping the (N, 2) points ``h_M`` onto ``r_W`` (module doc)."""
     h_M, r_W = np.asarray(h_M, dtype=float), np.asarray(r_W, dtype=float)
     if h_M.shape != r_W.shape or h_M.ndim != 2 or h_M.shape[1] != 2 or len(h_M) < 2:
@@ -84,7 +85,7 @@ def fit_planar(h_M: np.ndarray, r_W: np.ndarray) -> RegistrationFit:
     return RegistrationFit(T_W_M, residual(T_W_M, h_M, r_W), principal_spread(h_M), len(h_M))
 
 
-def fit_translation(T_W_M: Pose2, h_M: np.ndarray, r_W: np.ndarray) -> RegistrationFit:
+def fit_translation(T_W_M: Pose2, h_M: FloatArray, r_W: FloatArray) -> RegistrationFit:
     """Least-squares translation at the heading of ``T_W_M``: ``t = mean(r − R h)``."""
     _, _, c, s = T_W_M
     rotated = h_M @ np.array(((c, -s), (s, c))).T
@@ -102,7 +103,7 @@ def to_robot_world(sample: HumanSample, T_W_M: Pose2) -> HumanSample:
     T = np.eye(4)
     T[:3, :3], T[:3, 3] = R, t
 
-    def point(p: np.ndarray, shift: bool = True) -> np.ndarray:  # floats: no GIL release
+    def point(p: FloatArray, shift: bool = True) -> FloatArray:  # floats: no GIL release
         px, py, pz = p.tolist()
         dx, dy = (x, y) if shift else (0.0, 0.0)
         return np.array((c * px - s * py + dx, s * px + c * py + dy, pz))
@@ -140,14 +141,14 @@ class Registration:
         """The current fit (None before the first full fit)."""
         return self._fit
 
-    def add(self, t: float, hand_M: np.ndarray, handle_W: np.ndarray) -> None:
+    def add(self, t: float, hand_M: FloatArray, handle_W: FloatArray) -> None:
         """One pair at loop time t [s]: hand (3,) in M and handle (3,) in W, metres."""
         self._pairs.append((t, float(hand_M[0]), float(hand_M[1]), float(handle_W[0]),
                             float(handle_W[1])))  # fmt: skip
         while self._pairs and self._pairs[0][0] < t - self._window_s:
             self._pairs.popleft()
 
-    def _arrays(self) -> tuple[np.ndarray, np.ndarray]:
+    def _arrays(self) -> tuple[FloatArray, FloatArray]:
         pairs = np.array(self._pairs)
         return pairs[:, 1:3], pairs[:, 3:5]
 

@@ -42,6 +42,7 @@ import numpy as np
 import pinocchio
 
 from balancebot.interfaces import Setpoint, Target
+from balancebot.types import FloatArray
 
 _SMALL_PHASE = 1e-6  # |r| below which sinh(r)/r, sin(r)/r use their series
 _SMALL_DAMPING = 1e-4  # d·dt/m below which the k = 0 gain uses its series
@@ -77,8 +78,8 @@ def axis_zoh_gains(m: float, d: float, k: float, dt: float) -> tuple[float, floa
 
 
 def zoh_gains(
-    m: np.ndarray, d: np.ndarray, k: np.ndarray, dt: float
-) -> tuple[np.ndarray, np.ndarray]:
+    m: FloatArray, d: FloatArray, k: FloatArray, dt: float
+) -> tuple[FloatArray, FloatArray]:
     """:func:`axis_zoh_gains` of every axis: arrays ``(α1, γ1)`` for arrays m, d, k."""
     gains = [
         axis_zoh_gains(*axis, dt) for axis in zip(m.tolist(), d.tolist(), k.tolist(), strict=True)
@@ -113,8 +114,8 @@ class Bounds:
 class Measured:
     """What the bounds refer to this tick: the measured handle pose and the arm base (W)."""
 
-    T_W_handle: np.ndarray  # (4, 4)
-    arm_base_xy_W: np.ndarray  # (2,) m
+    T_W_handle: FloatArray  # (4, 4)
+    arm_base_xy_W: FloatArray  # (2,) m
 
 
 class Admittance:
@@ -126,7 +127,7 @@ class Admittance:
         self.dt = dt
         self.bounds = bounds
         self.spring_force_W = np.zeros(3)  # the setpoints' springs and fields, last step [N, W]
-        self._T_W_d: np.ndarray | None = None
+        self._T_W_d: FloatArray | None = None
         # rows: position error, rotation error, v, ω (the state's twist), f, τ; all in W
         self._stack = np.zeros((6, 3))
         self._T_template = np.eye(4)
@@ -136,20 +137,20 @@ class Admittance:
         self._axis_params: list[tuple[float, float, float] | None] = [None] * 6  # (m, d, k)
 
     @property
-    def T_W_d(self) -> np.ndarray:
+    def T_W_d(self) -> FloatArray:
         """The state's pose x_d (4, 4), read-only."""
         if self._T_W_d is None:
             raise RuntimeError("Admittance.T_W_d before reset()")
         return self._T_W_d
 
-    def reset(self, T_W_handle: np.ndarray) -> None:
+    def reset(self, T_W_handle: FloatArray) -> None:
         """Bumpless start: x_d = the measured handle pose, ẋ_d = 0."""
         self._T_W_d = np.array(T_W_handle, dtype=float)
         self._stack[2:4] = 0.0
 
     def step(
         self,
-        wrench_W: np.ndarray,
+        wrench_W: FloatArray,
         setpoint: Setpoint,
         measured: Measured | None = None,
         fade: tuple[Setpoint, float] | None = None,
@@ -206,16 +207,16 @@ class Admittance:
         self._T_W_d = T_W_next
         return Target(T_W_d=T_W_next, twist_W=stack[2:4].ravel(), clamped=clamped)
 
-    def _explicit_force(self, setpoint: Setpoint) -> np.ndarray:
+    def _explicit_force(self, setpoint: Setpoint) -> FloatArray:
         """(6,) wrench of ``setpoint``'s spring–damper (and floor, field) at the current state:
         ``−H (K Hᵀ e + D Hᵀ ẋ_d) + F_extra``, e = x_d − x_ref, in W."""
-        T_W_d, R = self._T_W_d, setpoint.R_WP
+        T_W_d, R = self.T_W_d, setpoint.R_WP
         error = np.empty((2, 3))
         error[0] = T_W_d[:3, 3] - setpoint.T_W_ref[:3, 3]
         error[1] = pinocchio.log3(T_W_d[:3, :3].dot(setpoint.T_W_ref[:3, :3].T))
         y, ydot = error.dot(R).ravel(), self._stack[2:4].dot(R).ravel()
         force_P = -(setpoint.k_p * y + setpoint.d_p * ydot)
-        wrench = force_P.reshape(2, 3).dot(R.T).ravel()
+        wrench: FloatArray = force_P.reshape(2, 3).dot(R.T).ravel()
         if setpoint.floor_z_W is not None:
             depth = setpoint.floor_z_W - T_W_d[2, 3]
             push = setpoint.floor_stiffness * depth - setpoint.floor_damping * self._stack[2, 2]
@@ -225,7 +226,7 @@ class Admittance:
             wrench += setpoint.wrench_extra_W
         return wrench
 
-    def _limit_acceleration(self, T_W_next: np.ndarray, v_next: np.ndarray, a_max: float) -> None:
+    def _limit_acceleration(self, T_W_next: FloatArray, v_next: FloatArray, a_max: float) -> None:
         """Keep ``‖ẍ_d‖ ≤ a_max`` [m/s²] over the tick (translation): what the robot can follow.
         The velocity change is scaled into ``a_max·dt``; the position then advances by the
         trapezoid of the old and new velocity."""
@@ -235,9 +236,9 @@ class Admittance:
         if norm <= a_max * self.dt:
             return
         v_next[:] = v_old + dv * (a_max * self.dt / norm)
-        T_W_next[:3, 3] = self._T_W_d[:3, 3] + 0.5 * self.dt * (v_old + v_next)
+        T_W_next[:3, 3] = self.T_W_d[:3, 3] + 0.5 * self.dt * (v_old + v_next)
 
-    def _clamp(self, T_W_next: np.ndarray, measured: Measured, bounds: Bounds) -> bool:
+    def _clamp(self, T_W_next: FloatArray, measured: Measured, bounds: Bounds) -> bool:
         """Keep x_d inside the bounds (module doc); True when any bound acted."""
         p, v = T_W_next[:3, 3], self._stack[2]
         clamped = _clamp_ball(p[:2], v[:2], measured.arm_base_xy_W, bounds.reach_m)
@@ -259,11 +260,11 @@ class Admittance:
             return False
         if abs(setpoint.R_WP[2, 2] - 1.0) > 1e-9:
             raise ValueError("a floor needs the principal axis p3 = z (R_WP[:, 2] = [0, 0, 1])")
-        depth = setpoint.floor_z_W - self._T_W_d[2, 3]
-        push = setpoint.floor_stiffness * depth - setpoint.floor_damping * self._stack[2, 2]
+        depth = setpoint.floor_z_W - float(self.T_W_d[2, 3])
+        push = setpoint.floor_stiffness * depth - setpoint.floor_damping * float(self._stack[2, 2])
         return depth > 0.0 and push > 0.0
 
-    def _gains_for(self, m_p: np.ndarray, d_p: np.ndarray, k_p: np.ndarray) -> np.ndarray:
+    def _gains_for(self, m_p: FloatArray, d_p: FloatArray, k_p: FloatArray) -> FloatArray:
         """(12, 18) map (y, ẏ, f) → (Δy, ẏ'), block-diagonal per axis: entry ``[6 r + i, 6 c + i]``
         is axis i's gain from input c (y, ẏ, f) to output r.
 
@@ -279,7 +280,7 @@ class Admittance:
         return self._gains
 
 
-def _clamp_ball(p: np.ndarray, v: np.ndarray, centre: np.ndarray, radius: float) -> bool:
+def _clamp_ball(p: FloatArray, v: FloatArray, centre: FloatArray, radius: float) -> bool:
     """Project p (in place) into the ball; zero v's outward radial component. True if it acted."""
     offset = [a - c for a, c in zip(p.tolist(), centre.tolist(), strict=True)]
     distance = math.sqrt(sum(o * o for o in offset))
@@ -293,7 +294,7 @@ def _clamp_ball(p: np.ndarray, v: np.ndarray, centre: np.ndarray, radius: float)
     return True
 
 
-def _spring_translation(setpoint: Setpoint, error_W: np.ndarray) -> np.ndarray:
+def _spring_translation(setpoint: Setpoint, error_W: FloatArray) -> FloatArray:
     """(3,) the setpoint's spring and field force [N, W] at the position error
     ``e = x_d − x_ref``: ``−R diag(k) Rᵀ e + F_extra`` (no damping, no floor). On floats: a
     numpy product releases the GIL, which a busy thread then holds (dry runs)."""

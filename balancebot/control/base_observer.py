@@ -21,6 +21,8 @@ import math
 
 import numpy as np
 
+from balancebot.types import FloatArray
+
 BASE_RESYNC_M = 0.25  # m (or rad) between estimate and odometry beyond which q̂ is reset
 
 
@@ -32,15 +34,15 @@ class BaseObserver:
         self._q: list[float] | None = None
         self._u = [0.0, 0.0, 0.0]
 
-    def reset(self, q_odom: np.ndarray) -> None:
+    def reset(self, q_odom: FloatArray) -> None:
         self._q = np.asarray(q_odom[:3], dtype=float).tolist()
         self._u = [0.0, 0.0, 0.0]
 
-    def commanded(self, qdot: np.ndarray) -> None:
+    def commanded(self, qdot: FloatArray) -> None:
         """The base rates (ẋ, ẏ, ψ̇) sent this tick (W); they move q̂ at the next update."""
         self._u = qdot[:3].tolist()
 
-    def update(self, q_odom: np.ndarray) -> np.ndarray:
+    def update(self, q_odom: FloatArray) -> FloatArray:
         """``q̂`` after this tick's odometry (3,)."""
         odom = q_odom[:3].tolist()
         if self._q is None:

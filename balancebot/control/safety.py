@@ -40,6 +40,7 @@ from balancebot.robot_model import (
     JOINT_Q_MAX,
     UR16E,
 )
+from balancebot.types import FloatArray
 
 _EPS = 1e-12
 LIMIT_MARGIN = 0.01  # m or rad kept from every position limit while braking
@@ -69,12 +70,12 @@ class SafetyFilter:
         self.stop_time_s = profile.safety.stop_time_s
         self.nonfinite_count = 0
         self._u = np.zeros(9)
-        self._stop_u0: np.ndarray | None = None
+        self._stop_u0: FloatArray | None = None
         self._stop_T = 0.0
         self._stop_elapsed = 0.0
 
     @property
-    def command(self) -> np.ndarray:
+    def command(self) -> FloatArray:
         """The last output q̇ (9)."""
         return self._u.copy()
 
@@ -99,12 +100,12 @@ class SafetyFilter:
         self._stop_T = max(self.stop_time_s, float(np.max(ramp / self.qdd_max))) if moving else 0.0
         self._stop_elapsed = 0.0
 
-    def reset(self, qd: np.ndarray | None = None) -> None:
+    def reset(self, qd: FloatArray | None = None) -> None:
         """Leave the stop; the rate limit continues from ``qd`` (measured, default rest)."""
         self._stop_u0 = None
         self._u = np.zeros(9) if qd is None else np.array(qd, dtype=float)
 
-    def filter(self, qdot: np.ndarray, dt: float, q: np.ndarray | None = None) -> np.ndarray:
+    def filter(self, qdot: FloatArray, dt: float, q: FloatArray | None = None) -> FloatArray:
         """The command to send this tick (9), for the requested ``qdot`` over ``dt`` [s]; with
         the measured joint positions ``q`` (9) every joint brakes before its limit."""
         if not (math.isfinite(dt) and dt > 0):
@@ -139,7 +140,7 @@ class SafetyFilter:
         self._u = np.array(values)
         return self._u.copy()
 
-    def _brake(self, values: list[float], q: np.ndarray, dt: float) -> list[float]:
+    def _brake(self, values: list[float], q: FloatArray, dt: float) -> list[float]:
         """Each rate toward a limit at most the speed that still stops within d = distance −
         LIMIT_MARGIN in steps of a·dt: ``a·dt·(sqrt(1/4 + 2d/(a·dt²)) − 1/2)``, the
         discrete form of ``sqrt(2·a·d)`` (step 4)."""

@@ -14,14 +14,16 @@ import abc
 import dataclasses
 import functools
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Protocol
+from typing import Protocol, TypedDict, Unpack
 
 import numpy as np
 
 from balancebot.errors import UsageError
 from balancebot.interfaces import BalanceState, DzState, Setpoint
 from balancebot.profiles import AdmittanceSection, RobotProfile
+from balancebot.types import FloatArray
 
 STRATEGIES = ("transparent", "fsa", "mba", "hwa")
 
@@ -31,14 +33,14 @@ _E_X = np.array([1.0, 0.0, 0.0])
 
 
 class Strategy(Protocol):
-    def reset(self, T_W_handle: np.ndarray, t: float) -> None:
+    def reset(self, T_W_handle: FloatArray, t: float) -> None:
         """Start (or restart) at the measured handle pose, time t [s]: stable law, no history."""
 
-    def update(self, balance: BalanceState, T_W_handle: np.ndarray, t: float) -> Setpoint:
+    def update(self, balance: BalanceState, T_W_handle: FloatArray, t: float) -> Setpoint:
         """Setpoint for this tick from the balance state and the measured handle pose/twist."""
 
 
-def _read_only(values: tuple[float, ...] | list[float] | np.ndarray) -> np.ndarray:
+def _read_only(values: tuple[float, ...] | list[float] | FloatArray) -> FloatArray:
     array = np.array(values, dtype=float)
     array.flags.writeable = False
     return array
@@ -51,12 +53,22 @@ _IDENTITY3 = _read_only(np.eye(3))
 @functools.lru_cache(maxsize=8)
 def _law_arrays(
     mass: tuple[float, ...], damping: tuple[float, ...]
-) -> tuple[np.ndarray, np.ndarray]:
+) -> tuple[FloatArray, FloatArray]:
     """Read-only ``(m_p, d_p)`` of a stable law, built once per profile."""
     return _read_only(mass), _read_only(damping)
 
 
-def stable_setpoint(T_W_handle: np.ndarray, law: AdmittanceSection, **floor: float) -> Setpoint:
+class _Floor(TypedDict, total=False):
+    """The optional floor fields of :class:`Setpoint`."""
+
+    floor_z_W: float | None
+    floor_stiffness: float
+    floor_damping: float
+
+
+def stable_setpoint(
+    T_W_handle: FloatArray, law: AdmittanceSection, **floor: Unpack[_Floor]
+) -> Setpoint:
     """The stable-state law: K = 0, the profile's mass and damping per W axis (R_WP = I).
 
     ``floor`` passes the optional floor fields of :class:`Setpoint` (HWA).
@@ -65,7 +77,7 @@ def stable_setpoint(T_W_handle: np.ndarray, law: AdmittanceSection, **floor: flo
     return Setpoint(np.array(T_W_handle, dtype=float), _IDENTITY3, m_p, d_p, _ZERO6, **floor)
 
 
-def hold_setpoint(T_W_handle: np.ndarray, robot: RobotProfile) -> Setpoint:
+def hold_setpoint(T_W_handle: FloatArray, robot: RobotProfile) -> Setpoint:
     """Stiff hold at ``T_W_handle`` (mocap stale during assistance, force cap).
 
     Translational stiffness ``safety.hold_stiffness`` [N/m]; each axis i gets
@@ -84,7 +96,7 @@ def hold_setpoint(T_W_handle: np.ndarray, robot: RobotProfile) -> Setpoint:
     )
 
 
-def principal_frame(p1_W: np.ndarray) -> np.ndarray:
+def principal_frame(p1_W: FloatArray) -> FloatArray:
     """``R_WP = [p1 p2 p3]``: p2 = unit(e_z × p1) (e_x × p1 when p1 is near vertical), p3 = p1 × p2.
 
     For a horizontal p1 this gives p3 = z.
@@ -138,12 +150,12 @@ class StiffnessRamp:
 class Mirror:
     """MBA geometry in W: the CoP mirrored across the mirror line, outside the DZ only."""
 
-    cop_mirrored_W: np.ndarray  # (2,) m; the CoP itself when it is not outside the line
+    cop_mirrored_W: FloatArray  # (2,) m; the CoP itself when it is not outside the line
     distance_m: float  # Δc_p = max(0, distance of the CoP outside the line) [m]
-    p1_W: np.ndarray  # (3,) the line's horizontal inward unit normal (toward the DZ)
+    p1_W: FloatArray  # (3,) the line's horizontal inward unit normal (toward the DZ)
 
 
-def inward_normal(edge_W: tuple[np.ndarray, np.ndarray], dz_W: np.ndarray) -> np.ndarray:
+def inward_normal(edge_W: tuple[FloatArray, FloatArray], dz_W: FloatArray) -> FloatArray:
     """(2,) unit normal of the edge line pointing toward the DZ (its vertex mean)."""
     (ax, ay), (bx, by) = edge_W[0].tolist(), edge_W[1].tolist()
     length = math.hypot(bx - ax, by - ay)
@@ -154,7 +166,7 @@ def inward_normal(edge_W: tuple[np.ndarray, np.ndarray], dz_W: np.ndarray) -> np
     return np.array((sign * nx, sign * ny))
 
 
-def mirror_cop(cop_W: np.ndarray, point_W: np.ndarray, normal_in_W: np.ndarray) -> Mirror:
+def mirror_cop(cop_W: FloatArray, point_W: FloatArray, normal_in_W: FloatArray) -> Mirror:
     """Mirror the CoP across the line through ``point_W`` with unit inward normal ``n`` (W, m).
 
     ``Δc_p = max(0, −(c_p − a)·n)``: only the distance *outside* the line counts, so a CoP on
@@ -168,7 +180,7 @@ def mirror_cop(cop_W: np.ndarray, point_W: np.ndarray, normal_in_W: np.ndarray) 
     return Mirror(mirrored, outside, np.array((nx, ny, 0.0)))
 
 
-def crossed_edge(balance: BalanceState) -> tuple[np.ndarray, np.ndarray]:
+def crossed_edge(balance: BalanceState) -> tuple[FloatArray, FloatArray]:
     """The DZ edge crossed at {1}: ``balance.edge_W``, else the DZ edge nearest to the CoP."""
     if balance.edge_W is not None:
         return balance.edge_W
@@ -187,10 +199,10 @@ class Transparent:
     def __init__(self, robot: RobotProfile):
         self._law = robot.admittance
 
-    def reset(self, T_W_handle: np.ndarray, t: float) -> None:
+    def reset(self, T_W_handle: FloatArray, t: float) -> None:
         """Nothing to reset."""
 
-    def update(self, balance: BalanceState, T_W_handle: np.ndarray, t: float) -> Setpoint:
+    def update(self, balance: BalanceState, T_W_handle: FloatArray, t: float) -> Setpoint:
         return stable_setpoint(T_W_handle, self._law)
 
 
@@ -210,10 +222,10 @@ class HorizontalWall:
         self._hwa = robot.strategy.hwa
         self._z_floor_W = 0.0
 
-    def reset(self, T_W_handle: np.ndarray, t: float) -> None:
+    def reset(self, T_W_handle: FloatArray, t: float) -> None:
         self._z_floor_W = float(T_W_handle[2, 3]) - self._hwa.threshold_drop
 
-    def update(self, balance: BalanceState, T_W_handle: np.ndarray, t: float) -> Setpoint:
+    def update(self, balance: BalanceState, T_W_handle: FloatArray, t: float) -> Setpoint:
         return stable_setpoint(
             T_W_handle,
             self._law,
@@ -245,16 +257,16 @@ class _SpringAssistance(abc.ABC):
         self._anchor_normal = np.zeros(2)  # inward normal of the edge of the last anchor
         self._assisting = False
         self._previous_state = DzState.STABLE
-        self._frozen: tuple[np.ndarray, np.ndarray] = (np.eye(4), _E_X)
+        self._frozen: tuple[FloatArray, FloatArray] = (np.eye(4), _E_X)
         self._p1_cached: list[float] | None = None  # p1_W of the read-only principal frame _R_WP
         self._R_WP = _IDENTITY3
 
-    def reset(self, T_W_handle: np.ndarray, t: float) -> None:
+    def reset(self, T_W_handle: FloatArray, t: float) -> None:
         self._ramp.reset()
         self._assisting = False
         self._previous_state = DzState.STABLE
 
-    def update(self, balance: BalanceState, T_W_handle: np.ndarray, t: float) -> Setpoint:
+    def update(self, balance: BalanceState, T_W_handle: FloatArray, t: float) -> Setpoint:
         if balance.fresh:
             self._decide(balance, T_W_handle, t)
         level = self._ramp.level(t)
@@ -265,7 +277,7 @@ class _SpringAssistance(abc.ABC):
         T_W_ref, p1_W = self._frozen
         return self._spring_setpoint(T_W_ref, p1_W, level)
 
-    def _decide(self, balance: BalanceState, T_W_handle: np.ndarray, t: float) -> None:
+    def _decide(self, balance: BalanceState, T_W_handle: FloatArray, t: float) -> None:
         exited = self._previous_state == DzState.STABLE and balance.state != DzState.STABLE
         self._previous_state = balance.state
         if exited:
@@ -282,12 +294,13 @@ class _SpringAssistance(abc.ABC):
             self._assisting = False
             self._ramp.set_rising(False, t)
 
-    def _spring_setpoint(self, T_W_ref: np.ndarray, p1_W: np.ndarray, level: float) -> Setpoint:
+    def _spring_setpoint(self, T_W_ref: FloatArray, p1_W: FloatArray, level: float) -> Setpoint:
         if level != self._spring_level:  # kept while the level holds (at 1 during assistance)
-            d_p = list(self._law.damping)
-            d_p[0] += level * (self._d_p1_critical - d_p[0])
-            k_p = (level * self._k_p1, 0.0, 0.0, 0.0, 0.0, 0.0)
-            self._spring_level, self._spring_gains = level, (_read_only(d_p), _read_only(k_p))
+            damping = list(self._law.damping)
+            damping[0] += level * (self._d_p1_critical - damping[0])
+            stiffness = (level * self._k_p1, 0.0, 0.0, 0.0, 0.0, 0.0)
+            self._spring_level = level
+            self._spring_gains = (_read_only(damping), _read_only(stiffness))
         d_p, k_p = self._spring_gains
         p1 = p1_W.tolist()
         if p1 != self._p1_cached:  # p1 is constant during an MBA assistance
@@ -295,13 +308,13 @@ class _SpringAssistance(abc.ABC):
         return Setpoint(T_W_ref, self._R_WP, self._m_p, d_p, k_p)
 
     @abc.abstractmethod
-    def _anchor(self, balance: BalanceState, T_W_handle: np.ndarray) -> None:
+    def _anchor(self, balance: BalanceState, T_W_handle: FloatArray) -> None:
         """Condition {1}: store what the assistance refers to."""
 
     @abc.abstractmethod
     def _reference(
-        self, balance: BalanceState, T_W_handle: np.ndarray
-    ) -> tuple[np.ndarray, np.ndarray]:
+        self, balance: BalanceState, T_W_handle: FloatArray
+    ) -> tuple[FloatArray, FloatArray]:
         """Condition {2}: ``(T_W_ref, p1_W)`` for this tick."""
 
 
@@ -323,14 +336,14 @@ class FixedSpring(_SpringAssistance):
         self._n_in_W = _E_X
         self._p1_W = _E_X
 
-    def _anchor(self, balance: BalanceState, T_W_handle: np.ndarray) -> None:
+    def _anchor(self, balance: BalanceState, T_W_handle: FloatArray) -> None:
         self._T_W_star = np.array(T_W_handle, dtype=float)
         normal = inward_normal(crossed_edge(balance), balance.dz_W)
         self._n_in_W = self._p1_W = np.array([normal[0], normal[1], 0.0])
 
     def _reference(
-        self, balance: BalanceState, T_W_handle: np.ndarray
-    ) -> tuple[np.ndarray, np.ndarray]:
+        self, balance: BalanceState, T_W_handle: FloatArray
+    ) -> tuple[FloatArray, FloatArray]:
         r, star = T_W_handle[:3, 3], self._T_W_star[:3, 3]
         inward = float((r - star).dot(self._n_in_W))
         T_W_ref = self._T_W_star
@@ -372,15 +385,15 @@ class MirroredBalance(_SpringAssistance):
         super().__init__(robot)
         self._mirror = Mirror(np.zeros(2), 0.0, _E_X)
         self._shift_W = np.zeros((4, 4))  # x_ref − x as a pose offset: 2·Δc_p·p1 in column 3
-        self._edge_W: tuple[np.ndarray, np.ndarray] | None = None  # of the cached normal
+        self._edge_W: tuple[FloatArray, FloatArray] | None = None  # of the cached normal
         self._normal_in_W = _E_X[:2]
 
-    def reset(self, T_W_handle: np.ndarray, t: float) -> None:
+    def reset(self, T_W_handle: FloatArray, t: float) -> None:
         super().reset(T_W_handle, t)
         self._mirror = Mirror(np.zeros(2), 0.0, _E_X)
         self._shift_W[:] = 0.0
 
-    def update(self, balance: BalanceState, T_W_handle: np.ndarray, t: float) -> Setpoint:
+    def update(self, balance: BalanceState, T_W_handle: FloatArray, t: float) -> Setpoint:
         if balance.fresh:
             self._decide(balance, T_W_handle, t)
             self._mirror = self._mirror_of(balance)
@@ -403,16 +416,16 @@ class MirroredBalance(_SpringAssistance):
             self._normal_in_W = inward_normal(balance.edge_W, balance.dz_W)
         return mirror_cop(balance.cop_W, balance.edge_W[0], self._normal_in_W)
 
-    def _anchor(self, balance: BalanceState, T_W_handle: np.ndarray) -> None:
+    def _anchor(self, balance: BalanceState, T_W_handle: FloatArray) -> None:
         """Nothing to store: the line is the estimator's current edge at every tick."""
 
     def _reference(
-        self, balance: BalanceState, T_W_handle: np.ndarray
-    ) -> tuple[np.ndarray, np.ndarray]:
+        self, balance: BalanceState, T_W_handle: FloatArray
+    ) -> tuple[FloatArray, FloatArray]:
         return T_W_handle + self._shift_W, self._mirror.p1_W
 
 
-_CLASSES = {
+_CLASSES: dict[str, Callable[[RobotProfile], Strategy]] = {
     "transparent": Transparent,
     "fsa": FixedSpring,
     "mba": MirroredBalance,

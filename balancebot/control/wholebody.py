@@ -39,6 +39,7 @@ from balancebot.errors import IKError, UsageError
 from balancebot.interfaces import RobotState, Target
 from balancebot.profiles import RobotProfile
 from balancebot.robot_model import ARM_JOINTS, JOINT_NAMES
+from balancebot.types import FloatArray
 
 HANDLE_FRAME = "handle"
 SENSOR_FRAME = "ft_sensor"
@@ -121,7 +122,7 @@ class WholeBody:
             raise UsageError(f"URDF joints not in chain order {JOINT_NAMES}: offsets {offsets}")
         return slice(offsets[0], offsets[0] + len(offsets))
 
-    def _base_speed_polygon(self) -> tuple[np.ndarray, np.ndarray]:
+    def _base_speed_polygon(self) -> tuple[FloatArray, FloatArray]:
         """Normals ``n_k`` (n×2) and bound ``dt·base_speed·cos(π/n)`` of the inscribed polygon:
         ``n_k·Δ(x, y) ≤ bound`` for all k implies ``‖Δ(x, y)‖ ≤ dt·base_speed``."""
         angles = 2 * np.pi * np.arange(BASE_SPEED_POLYGON_SIDES) / BASE_SPEED_POLYGON_SIDES
@@ -129,7 +130,7 @@ class WholeBody:
         bound = self.dt * self.base_speed * np.cos(np.pi / BASE_SPEED_POLYGON_SIDES)
         return normals, np.full(BASE_SPEED_POLYGON_SIDES, bound)
 
-    def _set_q(self, q: np.ndarray) -> None:
+    def _set_q(self, q: FloatArray) -> None:
         """Write the 9 joint positions into PlaCo, update the kinematics and the handle pose.
 
         Skipped when q is the one written last, so ``fk(q)`` then ``solve`` at the same
@@ -145,12 +146,13 @@ class WholeBody:
         self._T_W_handle = self.robot.get_T_world_frame(HANDLE_FRAME)
         self._T_W_handle.flags.writeable = False  # shared by fk and solve until q changes
 
-    def T_W_frame(self, q: np.ndarray, name: str) -> np.ndarray:
+    def T_W_frame(self, q: FloatArray, name: str) -> FloatArray:
         """Pose (4×4) of URDF frame ``name`` in W for the joint positions q (9)."""
         self._set_q(np.asarray(q, dtype=float))
-        return self.robot.get_T_world_frame(name)
+        T_W_frame: FloatArray = self.robot.get_T_world_frame(name)
+        return T_W_frame
 
-    def fk(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def fk(self, q: FloatArray) -> tuple[FloatArray, FloatArray]:
         """``(T_W_handle, T_W_ft_sensor)`` for the joint positions q (9); T_W_handle read-only."""
         self._set_q(np.asarray(q, dtype=float))
         return self._T_W_handle, self._T_W_handle.dot(self._T_handle_S)
@@ -173,7 +175,7 @@ class WholeBody:
             self._posture.configure("posture", "soft", weight)
             self._posture_held = hold
 
-    def solve(self, target: Target, state: RobotState) -> np.ndarray:
+    def solve(self, target: Target, state: RobotState) -> FloatArray:
         """Joint velocities (9) that move the handle toward ``target`` within all limits.
 
         The measured q is clipped into the position limits first, so ``Δq = 0`` is always
@@ -212,7 +214,7 @@ class WholeBody:
         ).dot(R)
         self._base_speed_constraint.b = self._base_normals.dot(q[:2]) + self._base_bound
         try:
-            dq = self._solver.solve(False)
+            dq: FloatArray = self._solver.solve(False)
         except RuntimeError as err:
             raise IKError(f"whole-body QP failed: {err}") from err
         return dq[self._v_idx] * self._inv_dt

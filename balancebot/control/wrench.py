@@ -29,6 +29,7 @@ from balancebot.errors import DriverError
 from balancebot.interfaces import WrenchReading
 from balancebot.physics import GRAVITY_M_S2 as GRAVITY
 from balancebot.profiles import WrenchSection
+from balancebot.types import FloatArray
 from balancebot.vec3 import Rows3, Vec3, cross, rotate, rotate_back, sub
 
 _ZERO3 = (0.0, 0.0, 0.0)
@@ -60,7 +61,7 @@ def _deadband3(v: Vec3, threshold: float) -> Vec3:
     return _ZERO3 if scale == 0.0 else (v[0] * scale, v[1] * scale, v[2] * scale)
 
 
-def smooth_deadband(vector: np.ndarray, threshold: float) -> np.ndarray:
+def smooth_deadband(vector: FloatArray, threshold: float) -> FloatArray:
     """Norm-based C¹ deadband: zero for ‖v‖ ≤ δ, ``(‖v‖ − δ)²/(2δ)`` up to 2δ, ``‖v‖ − 1.5δ`` above.
 
     The direction is kept; ``threshold`` δ = 0 passes the vector unchanged.
@@ -70,7 +71,7 @@ def smooth_deadband(vector: np.ndarray, threshold: float) -> np.ndarray:
     return np.zeros(vector.shape) if scale == 0.0 else vector * scale
 
 
-def unloaded_reading_S(R_W_S: np.ndarray, wrench: WrenchSection) -> np.ndarray:
+def unloaded_reading_S(R_W_S: FloatArray, wrench: WrenchSection) -> FloatArray:
     """What the sensor reads with the handle unloaded at orientation ``R_W_S`` [N; N·m] in S:
     ``f = R_W_Sᵀ·[0, 0, −m g]`` and ``τ = c_S × f`` (mass and CoM from the profile)."""
     force_S = rotate_back(R_W_S.tolist(), (0.0, 0.0, -wrench.handle_mass * GRAVITY))
@@ -80,7 +81,7 @@ def unloaded_reading_S(R_W_S: np.ndarray, wrench: WrenchSection) -> np.ndarray:
 class WrenchProcessor:
     """Bias, gravity compensation, filter and deadband of the handle F/T sensor (see module)."""
 
-    def __init__(self, wrench: WrenchSection, dt: float, p_S_handle: np.ndarray):
+    def __init__(self, wrench: WrenchSection, dt: float, p_S_handle: FloatArray):
         """``dt`` [s] the tick; ``p_S_handle`` (3,) [m] the point the hand wrench is taken about."""
         if dt <= 0.0:
             raise ValueError(f"dt must be > 0, got {dt}")
@@ -97,11 +98,11 @@ class WrenchProcessor:
         self.last_good_t: float | None = None  # time stamp of the last accepted reading [s]
 
     @property
-    def bias_S(self) -> np.ndarray | None:
+    def bias_S(self) -> FloatArray | None:
         """Sensor offset [N; N·m] in S, None until :meth:`set_bias`."""
         return None if self._bias_S is None else np.array(self._bias_S[0] + self._bias_S[1])
 
-    def gravity_S(self, R_W_S: np.ndarray) -> np.ndarray:
+    def gravity_S(self, R_W_S: FloatArray) -> FloatArray:
         """The unloaded handle's reading [N; N·m] in S at orientation ``R_W_S``."""
         return unloaded_reading_S(R_W_S, self._section)
 
@@ -110,7 +111,7 @@ class WrenchProcessor:
         force_S = rotate_back(R_W_S, self._weight_W)
         return force_S, cross(self._com_S, force_S)
 
-    def set_bias(self, readings_S: Sequence[np.ndarray] | np.ndarray, R_W_S: np.ndarray) -> None:
+    def set_bias(self, readings_S: Sequence[FloatArray] | FloatArray, R_W_S: FloatArray) -> None:
         """Tare from ≥ ``bias_samples`` raw ``wrench_S`` (6,) taken at rest, handle unloaded.
 
         ``bias_S = mean(wrench_S) − gravity_S(R_W_S)``; the filter restarts from zero.
@@ -130,7 +131,7 @@ class WrenchProcessor:
         self._filtered_W = (_ZERO3, _ZERO3)
         self._output_W = np.zeros(6)
 
-    def update(self, reading: WrenchReading, R_W_S: np.ndarray) -> np.ndarray:
+    def update(self, reading: WrenchReading, R_W_S: FloatArray) -> FloatArray:
         """The human's wrench on the handle ``[f (N); τ (N·m)]`` in W about the handle point."""
         if self._bias_S is None:
             raise RuntimeError("WrenchProcessor.update() before set_bias()")
@@ -162,7 +163,7 @@ class WrenchProcessor:
         self.last_good_t = reading.t
         return self._output_W.copy()
 
-    def _raise_out_of_range(self, raw_S: np.ndarray) -> None:
+    def _raise_out_of_range(self, raw_S: FloatArray) -> None:
         force, torque = np.abs(raw_S[:3]).max(), np.abs(raw_S[3:]).max()
         raise DriverError(
             f"F/T reading out of range: |f| {force:.1f} N (range {self._section.force_range}),"
