@@ -17,6 +17,7 @@ import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import click
 import numpy as np
@@ -310,7 +311,7 @@ def calibrate(
     click.echo(f"wrote {out_path} and {plot_path}")
 
 
-def _subject(**fields: object) -> SubjectProfile:
+def _subject(**fields: Any) -> SubjectProfile:
     """A validated subject profile; a value out of range is a :class:`UsageError`."""
     try:
         return SubjectProfile(**fields)

@@ -11,6 +11,7 @@ import sys
 from collections.abc import Iterator
 from contextlib import contextmanager, nullcontext
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import click
 
@@ -34,6 +35,9 @@ from balancebot.preflight import check
 from balancebot.profiles import DEFAULT_SUBJECT, load_robot, load_subject
 from balancebot.reporting import report, stats
 from balancebot.sweep_cli import sweep, tune
+
+if TYPE_CHECKING:
+    from balancebot.viz import Viewer
 
 
 @click.group()
@@ -103,16 +107,16 @@ def bench(
                 f"{100 * result['dask_vs_pool']:.0f} % of the pool's (goal ≥ 90 %)"
             )
         return
-    result = bench_tick(robot, subject, strategy, ticks)
+    tick = bench_tick(robot, subject, strategy, ticks)
     if as_json:
-        click.echo(json.dumps(result.as_json()))
+        click.echo(json.dumps(tick.as_json()))
     else:
-        blocks = result.block_medians_us
+        blocks = tick.block_medians_us
         click.echo(
-            f"control tick ({strategy}, {result.ticks} ticks): "
-            f"median {result.median_us:.1f} µs = {100 * result.median_us / result.budget_us:.1f} % "
-            f"of the {result.budget_us:.0f} µs budget, "
-            f"p99 {result.p99_us:.1f} µs = {100 * result.p99_us / result.budget_us:.1f} %; "
+            f"control tick ({strategy}, {tick.ticks} ticks): "
+            f"median {tick.median_us:.1f} µs = {100 * tick.median_us / tick.budget_us:.1f} % "
+            f"of the {tick.budget_us:.0f} µs budget, "
+            f"p99 {tick.p99_us:.1f} µs = {100 * tick.p99_us / tick.budget_us:.1f} %; "
             f"medians of {len(blocks)} blocks {min(blocks):.1f}–{max(blocks):.1f} µs"
         )
 
@@ -282,7 +286,7 @@ def view(run: Path, speed: float, start_s: float) -> None:
 
 
 @contextmanager
-def _viewer() -> Iterator[object]:
+def _viewer() -> Iterator[Viewer]:
     """The live 3D view (meshcat), closed when the run ends."""
     from balancebot.viz import Viewer
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from datetime import datetime
 from pathlib import Path
 
@@ -38,7 +39,7 @@ cluster_option = click.option(
 )
 
 
-def out_option(kind: str) -> click.decorators.FC:
+def out_option(kind: str) -> Callable[[click.decorators.FC], click.decorators.FC]:
     """``--out DIR``, by default ``runs/<kind>-<timestamp>`` (see :func:`default_out`)."""
     return click.option(
         "--out",

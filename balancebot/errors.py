@@ -8,6 +8,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 
 class BalancebotError(Exception):
     """Root of every error balancebot raises on purpose."""
@@ -16,7 +18,7 @@ class BalancebotError(Exception):
 class ProfileError(BalancebotError):
     """A profile file is missing, malformed or out of range (names the file and field)."""
 
-    def __init__(self, path: str, field: str, problem: str):
+    def __init__(self, path: str | Path, field: str, problem: str):
         self.path, self.field, self.problem = str(path), field, problem
         where = f"{self.path}: {field}" if field else self.path
         super().__init__(f"{where}: {problem}")

@@ -86,7 +86,7 @@ def _rate_row(device: str, row: dict[str, Any], stream: str, fix: str, counted: 
     return CheckRow(device, False, **row, detail=f"{stream} slower than expected", fix=fix)
 
 
-def _listen(seconds: float, poll: Callable[[], None]) -> None:
+def _listen(seconds: float, poll: Callable[[], object]) -> None:
     deadline = time.monotonic() + seconds
     while time.monotonic() < deadline:
         poll()
@@ -128,7 +128,7 @@ def check_mocap(rig: Rig) -> CheckRow:
     if stats.sender:
         found += f", sender {stats.sender}"
     version = "pre-2018 header" if stats.legacy_headers else "2018+ header"
-    row = {"version": version if stats.received else "—", "measured_hz": measured}
+    row: dict[str, Any] = {"version": version if stats.received else "—", "measured_hz": measured}
     row |= {"expected_hz": xsens.rate_hz, "found": found}
     if stats.up_axis not in (None, "+z"):
         return CheckRow(
@@ -178,7 +178,7 @@ def check_wrench(rig: Rig) -> CheckRow:
         f"{counts.counts_per_force:g} counts/N, {counts.counts_per_torque:g} counts/N·m "
         f"(box units {counts.force_unit}, {counts.torque_unit})"
     )
-    row = {"version": counts.product or "not in netftapi2.xml", "found": found}
+    row: dict[str, Any] = {"version": counts.product or "not in netftapi2.xml", "found": found}
     mismatch = counts_mismatch(netft, counts)
     if mismatch:
         return CheckRow(
@@ -214,7 +214,7 @@ def _check_flange_wrench(rig: Rig) -> CheckRow:
         # DriverError before PolyScope 5.9
         source = URFlangeWrench(arm, RealTimeClock(rig.robot.control.dt))
         measured, polls = _rtde_rate(arm, rig.listen_s, source.latest)
-    row = {"version": arm.polyscope_version, "measured_hz": measured}
+    row: dict[str, Any] = {"version": arm.polyscope_version, "measured_hz": measured}
     row |= {"expected_hz": rig.robot.control.rate_hz}
     row |= {"found": "raw wrench in the flange frame [N, N·m]"}
     return _rate_row(device, row, "flange wrench", RTDE_RATE_FIX, f"{polls} readings")
@@ -243,7 +243,7 @@ def check_arm(rig: Rig) -> CheckRow:
     device = f"arm (UR, RTDE {ur.host})"
     with URArm(ur, rig.robot.limits, rig.robot.control, rtde=rig.rtde) as arm:
         measured, polls = _rtde_rate(arm, rig.listen_s, arm.read)
-    row = {"version": arm.polyscope_version, "measured_hz": measured}
+    row: dict[str, Any] = {"version": arm.polyscope_version, "measured_hz": measured}
     row |= {"expected_hz": rig.robot.control.rate_hz}
     row |= {"found": f"watchdog armed at {ur.watchdog_hz:g} Hz"}
     return _rate_row(
@@ -264,7 +264,7 @@ def check_base(rig: Rig) -> CheckRow:
         _listen(rig.listen_s, lambda: None)
         received = summit.odometry_received - first
     measured = received / rig.listen_s
-    row = {"measured_hz": measured, "expected_hz": base.odom_rate_hz}
+    row: dict[str, Any] = {"measured_hz": measured, "expected_hz": base.odom_rate_hz}
     row |= {"found": f"{base.odom_topic} published, {base.cmd_topic} subscribed"}
     return _rate_row(
         device,

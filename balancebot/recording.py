@@ -15,6 +15,7 @@ import math
 import os
 from collections.abc import Iterable, Mapping
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -84,7 +85,7 @@ class RunLog(Closing):
             n = os.write(self._fd, data)
             data = data[n:]
 
-    def write(self, row: Mapping[str, object]) -> None:
+    def write(self, row: Mapping[str, Any]) -> None:
         """Queue one row (missing columns stay empty); flush when the period has passed."""
         self.write_values(map(row.get, self.columns), float(row.get("t", 0.0)))
 

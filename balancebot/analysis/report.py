@@ -11,6 +11,7 @@ import json
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import fields
 from pathlib import Path
+from typing import Any
 
 from rich.markup import escape
 from rich.table import Table
@@ -68,7 +69,7 @@ def _require(meta: Mapping[str, object], keys: Sequence[str], path: Path) -> Non
         raise RunLogError(path, "", f"meta key {missing[0]!r} missing (needs {', '.join(keys)})")
 
 
-def _subject_from_meta(meta: Mapping[str, object], path: Path) -> SubjectInfo:
+def _subject_from_meta(meta: Mapping[str, Any], path: Path) -> SubjectInfo:
     _require(meta, META_KEYS, path)
     try:
         return SubjectInfo(
@@ -170,7 +171,7 @@ def format_p(p_value: float | None) -> str:
     return "—" if p_value is None else f"{p_value:.4f} {stars(p_value)}".rstrip()
 
 
-def _index_rows(summary: Mapping[str, object]) -> list[list[str]]:
+def _index_rows(summary: Mapping[str, Any]) -> list[list[str]]:
     rows = []
     for strategy, by_direction in summary["results"].items():
         for direction in DIRECTIONS:
@@ -181,7 +182,7 @@ def _index_rows(summary: Mapping[str, object]) -> list[list[str]]:
     return rows
 
 
-def _test_rows(summary: Mapping[str, object]) -> list[list[str]]:
+def _test_rows(summary: Mapping[str, Any]) -> list[list[str]]:
     return [
         [
             INDEX_LABELS[t["index"]],

@@ -126,7 +126,11 @@ def sign_test(a: Sequence[float | None], b: Sequence[float | None]) -> SignTest:
     """
     if len(a) != len(b):
         raise ValueError(f"paired samples differ in length: {len(a)} vs {len(b)}")
-    pairs = [(x, y) for x, y in zip(a, b, strict=True) if _defined((x, y)).size == 2]
+    pairs = [
+        (x, y)
+        for x, y in zip(a, b, strict=True)
+        if x is not None and y is not None and _defined((x, y)).size == 2
+    ]
     n_plus = sum(x > y for x, y in pairs)
     n_minus = sum(x < y for x, y in pairs)
     n = n_plus + n_minus

@@ -127,6 +127,7 @@ def find_trials(log: RunLogData, params: SegmentParams | None = None) -> list[Tr
     steps = event_rows(log["fault"], STEP_EVENT)
     out = (np.isfinite(dz) & (dz != 0)) | steps
     trials: list[Trial] = []
+    outcome: Outcome
     periods = _merge(_merge(_runs(out), t, params.merge_gap_s), t, params.settle_s, steps)
     for start, end in periods:
         step_at = np.flatnonzero(steps[start:end])

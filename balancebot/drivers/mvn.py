@@ -401,7 +401,7 @@ def build_center_of_mass(
     """One type-24 datagram: 12 B position, or 36 B with velocity and acceleration."""
     if (velocity is None) != (acceleration is None):
         raise ValueError("give both velocity and acceleration, or neither")
-    if velocity is None:
+    if velocity is None or acceleration is None:
         payload = COM_POSITION.pack(*position)
     else:
         payload = COM_KINEMATICS.pack(*position, *velocity, *acceleration)

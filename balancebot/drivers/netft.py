@@ -237,9 +237,10 @@ def parse_netftapi2(xml_text: str) -> CountsPerUnit:
 
     def field(tag: str) -> str:
         element = root.find(f".//{tag}")
-        if element is None or not (element.text or "").strip():
+        text = None if element is None else element.text
+        if text is None or not text.strip():
             raise DriverError(f"netftapi2.xml has no <{tag}>")
-        return element.text.strip()
+        return text.strip()
 
     force_unit, torque_unit = field("scfgfu"), field("scfgtu")
     if force_unit not in FORCE_UNIT_TO_N or torque_unit not in TORQUE_UNIT_TO_NM:

@@ -86,7 +86,7 @@ class NetFTEmulator:
         self._rdt_sequence = self._ft_sequence = 0
         self.commands: list[rdt.Command] = []  # every valid command received, in order
         self._ignore_starts = self._drop = self._status = 0
-        self._stuck: tuple[int, ...] | None = None
+        self._stuck: tuple[int, int, int, int, int, int] | None = None
         self._http: http.server.HTTPServer | None = None
         if serve_calibration:
             self._serve(host, netftapi2_xml(counts_per_force, counts_per_torque, units))
@@ -196,9 +196,10 @@ class NetFTEmulator:
     def _now(self) -> float:
         return time.monotonic() - self._t0
 
-    def _counts(self, t: float) -> tuple[int, ...]:
+    def _counts(self, t: float) -> tuple[int, int, int, int, int, int]:
         raw = np.round(np.asarray(self._wrench(t), dtype=float) * self._scale).astype(np.int64)
-        return tuple(int(c) for c in np.clip(raw - self._bias_counts, -(2**31), 2**31 - 1))
+        fx, fy, fz, tx, ty, tz = map(int, np.clip(raw - self._bias_counts, -(2**31), 2**31 - 1))
+        return fx, fy, fz, tx, ty, tz
 
     def _handle(self, data: bytes, sender: tuple[str, int]) -> bool:
         """Apply one request; True when a stream (re)started."""

@@ -113,7 +113,7 @@ def parse_records(data: bytes) -> list[RdtRecord]:
             f"RDT response of {len(data)} bytes is not a non-zero multiple of {RECORD.size}"
         )
     return [
-        RdtRecord(seq, ft_seq, status, tuple(counts))  # type: ignore[arg-type]
+        RdtRecord(seq, ft_seq, status, tuple(counts))
         for seq, ft_seq, status, *counts in RECORD.iter_unpack(data)
     ]
 

@@ -32,7 +32,7 @@ class RtdeEmulator:
 
     def __init__(
         self,
-        q0: Sequence[float],
+        q0: Sequence[float] | np.ndarray,
         *,
         polyscope: str = "5.11.1",
         wrench: WrenchFn | None = None,

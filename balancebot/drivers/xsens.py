@@ -31,6 +31,7 @@ from collections import Counter
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from types import MappingProxyType
+from typing import cast
 
 import numpy as np
 
@@ -316,11 +317,12 @@ class XsensReceiver(Closing):
         return sample
 
     def _build(self, counter: int, parts: _Parts) -> HumanSample | None:
-        poses = {s.segment_id: s for d in parts.ordered(POSE_QUATERNION) for s in d.segments}
+        pose_datagrams = cast(list[PoseQuaternion], parts.ordered(POSE_QUATERNION))
+        poses = {s.segment_id: s for d in pose_datagrams for s in d.segments}
         if not {Segment.PELVIS, Segment.LEFT_FOOT, Segment.RIGHT_FOOT} <= poses.keys():
             self._rejected["pose lacks the pelvis or a foot"] += 1
             return None
-        com: CenterOfMass = parts.ordered(CENTER_OF_MASS)[0]
+        com = cast(CenterOfMass, parts.ordered(CENTER_OF_MASS)[0])
         left, right = poses[Segment.LEFT_FOOT].position, poses[Segment.RIGHT_FOOT].position
         mid_feet = [(a + b) / 2 for a, b in zip(left, right, strict=True)]
         pelvis = poses[Segment.PELVIS].position
@@ -348,7 +350,7 @@ class XsensReceiver(Closing):
             com_vel_W=None
             if com.velocity is None
             else np.asarray(com.velocity, dtype=float) * com_scale,
-            elbow_rad=_elbow_rad(parts.ordered(JOINT_ANGLES)),
+            elbow_rad=_elbow_rad(cast(list[JointAngles], parts.ordered(JOINT_ANGLES))),
             hand_W=_position(poses.get(self._hand), pose_scale),
             segments_W=_all_positions(poses, pose_scale),
         )

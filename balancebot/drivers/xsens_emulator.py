@@ -210,14 +210,19 @@ class SyntheticPerson:
         hand = wrist if self.hand_W is None else np.asarray(self.hand_W(t), dtype=float)
         poses[Segment.RIGHT_HAND] = (hand, q_forearm)
         identity = np.array([1.0, 0.0, 0.0, 0.0])
-        for side, foot, toe in (
+        feet: tuple[tuple[Literal["left", "right"], Segment, Segment], ...] = (
             ("left", Segment.LEFT_FOOT, Segment.LEFT_TOE),
             ("right", Segment.RIGHT_FOOT, Segment.RIGHT_TOE),
-        ):
+        )
+        for side, foot, toe in feet:
             poses[foot] = (self.ankle_W(side), identity)
             poses[toe] = (self.ankle_W(side) + np.asarray(TOE_OFFSET_M), identity)
         return tuple(
-            SegmentPose(int(s), tuple(map(float, p)), tuple(map(float, q)))
+            SegmentPose(
+                int(s),
+                (float(p[0]), float(p[1]), float(p[2])),
+                (float(q[0]), float(q[1]), float(q[2]), float(q[3])),
+            )
             for s, (p, q) in sorted(poses.items())
         )
 
@@ -307,14 +312,21 @@ class XsensEmulator(Closing):
         person, scale, axes = self.person, self._position_scale, self._axes
         stamp = {"time_code_ms": int(t * 1000) & 0xFFFFFFFF}
 
-        def sent(v_W: Sequence[float]) -> tuple[float, ...]:
-            return tuple(float(v_W[i]) * scale for i in axes)
+        i, j, k = axes
+
+        def sent(v_W: Sequence[float] | np.ndarray) -> tuple[float, float, float]:
+            return float(v_W[i]) * scale, float(v_W[j]) * scale, float(v_W[k]) * scale
 
         segments = [
             SegmentPose(
                 s.segment_id,
                 sent(s.position),
-                (s.quaternion_wxyz[0], *(s.quaternion_wxyz[1 + i] for i in axes)),
+                (
+                    s.quaternion_wxyz[0],
+                    s.quaternion_wxyz[1 + i],
+                    s.quaternion_wxyz[1 + j],
+                    s.quaternion_wxyz[1 + k],
+                ),
             )
             for s in person.segment_poses(t)
         ]
@@ -424,7 +436,7 @@ def _garbage(index: int, valid: bytes) -> bytes:
     help="Add one malformed datagram every N samples (0 = none).",
 )
 def emulate_xsens(
-    motion: str, host: str, port: int, rate: float, duration: float | None, garbage: int
+    motion: Motion, host: str, port: int, rate: float, duration: float | None, garbage: int
 ) -> None:
     """Stream a synthetic standing person as Xsens MVN datagrams (types 02, 20, 24)."""
     with XsensEmulator(SyntheticPerson(motion), host, port, rate, garbage) as emulator:

@@ -18,9 +18,10 @@ import math
 import tempfile
 import time
 from collections.abc import Callable, Sequence
-from contextlib import nullcontext
+from contextlib import AbstractContextManager, nullcontext
 from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from pydantic import ValidationError
@@ -129,7 +130,8 @@ def apply_settings(
             current = getattr(config.population, path)
             if not isinstance(current, int | float):
                 raise UsageError(f"--set {name}: not a single number")
-            config = replace(config, population=replace(config.population, **{path: value}))
+            field_value: dict[str, Any] = {path: value}
+            config = replace(config, population=replace(config.population, **field_value))
         elif root == "robot" and path.count(".") == 1:
             section, key = path.split(".")
             data = robot.model_dump()
@@ -331,6 +333,7 @@ def run_trial_jobs(
 
     def receive(output: TrialOutput) -> TrialOutput:
         for name, data in output.files:
+            assert runs_dir is not None, "a job keeps its log only for a runs_dir"
             (runs_dir / name).write_bytes(data)
         return dataclasses.replace(output, files=())
 
@@ -382,6 +385,7 @@ def run_campaign(
     runs_dir = out_dir / "runs"
     runs_dir.mkdir(parents=True, exist_ok=True)
     tasks = plan_trials(config)
+    owned: AbstractContextManager[object]
     if executor is None:
         executor = InProcess() if observe is not None else LocalPool(config.workers)
         owned = executor

@@ -35,7 +35,15 @@ from balancebot.analysis.runlog import read_run_log
 from balancebot.balance.feet import Pose2
 from balancebot.control.strategies import STRATEGIES
 from balancebot.errors import DriverError, UsageError
-from balancebot.interfaces import HumanSample, RobotState, WrenchReading
+from balancebot.interfaces import (
+    Clock,
+    HumanSample,
+    MocapSource,
+    Robot,
+    RobotState,
+    WrenchReading,
+    WrenchSource,
+)
 from balancebot.loop import ControlTick, LoopSummary, Roles
 from balancebot.physics import GRAVITY_M_S2 as GRAVITY
 from balancebot.profiles import RobotProfile, SubjectProfile
@@ -545,8 +553,10 @@ def fault_roles(
     plant: Plant, spec: FaultSpec, injection: Injection | None, seed: int, dz_F: np.ndarray
 ) -> tuple[Roles, RecordingRobot]:
     """The plant's roles with ``spec``'s wrapper in place (the robot always recorded)."""
-    mocap, wrench, clock = plant.mocap, plant.wrench_source, plant.clock
-    inner_robot = plant.robot
+    mocap: MocapSource = plant.mocap
+    wrench: WrenchSource = plant.wrench_source
+    clock: Clock = plant.clock
+    inner_robot: Robot = plant.robot
     if injection is not None and spec.role == "robot" and spec.kind == "drift":
         inner_robot = DriftingOdometry(plant.robot, injection, ODOMETRY_DRIFT_RAD_S)
     failing = injection if spec.role == "robot" and spec.kind == "raise" else None
@@ -766,6 +776,8 @@ def sigkill_run(
         stdout=subprocess.DEVNULL,
         stderr=subprocess.PIPE,
     )
+    stderr = proc.stderr
+    assert stderr is not None  # a pipe: stderr=PIPE
     flushes: list[tuple[float, float]] = []  # (wall, loop time of the last row)
     size = -1
     deadline = time.monotonic() + timeout_s
@@ -773,7 +785,7 @@ def sigkill_run(
         while True:
             if proc.poll() is not None:
                 raise DriverError(
-                    f"balancebot run --sim ended before the kill: {proc.stderr.read().decode()}"
+                    f"balancebot run --sim ended before the kill: {stderr.read().decode()}"
                 )
             if time.monotonic() > deadline:
                 raise DriverError(f"no log past {kill_at_s} s within {timeout_s} s")
@@ -794,7 +806,7 @@ def sigkill_run(
         if proc.poll() is None:
             proc.kill()
             proc.wait()
-        proc.stderr.close()
+        stderr.close()
     return _measure_kill(out_dir, flushes, kill_wall)
 
 

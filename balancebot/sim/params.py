@@ -107,7 +107,7 @@ def parse_path(text: str, robot: RobotProfile, person: object | None) -> ParamPa
 def current(root: object, path: ParamPath) -> float:
     """The value at ``path`` in ``root`` (the named elements of a list field must agree: a
     per-cent value of elements that differ has no one base)."""
-    node = root
+    node: Any = root
     for name in path.fields:
         node = getattr(node, name)
     if not path.elements:

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, replace
+from typing import Any
 
 import numpy as np
 
@@ -93,7 +94,7 @@ def _lognormal(rng: np.random.Generator, mean: float, sd: float) -> float:
 
 
 def body_gains_person(
-    subject: SubjectProfile, ankle_set: str = "A", arm: ArmParams | None = None, **fields: object
+    subject: SubjectProfile, ankle_set: str = "A", arm: ArmParams | None = None, **fields: Any
 ) -> PersonParams:
     """PersonParams for ``subject`` with the literature set's ankle gains scaled to its body
     (arm in ``arm``'s posture); ``fields`` override the other PersonParams defaults."""
@@ -108,7 +109,9 @@ def draw_population(
 ) -> list[VirtualSubject]:
     """The virtual cohort, women first (ids S01…), deterministic for ``seed``."""
     rng = np.random.default_rng(seed)
-    sexes: list[Sex] = ["f"] * params.n_women + ["m"] * params.n_men
+    women: list[Sex] = ["f"] * params.n_women
+    men: list[Sex] = ["m"] * params.n_men
+    sexes = women + men
     n = len(sexes)
     masses = _matched(rng, sexes, params.mass_kg, params.sex_mass_offset_kg)
     heights = _matched(rng, sexes, params.height_m, params.sex_height_offset_m)

@@ -13,6 +13,7 @@ from rich.progress import (
     Progress,
     ProgressColumn,
     Task,
+    TaskID,
     TimeElapsedColumn,
     TimeRemainingColumn,
 )
@@ -43,7 +44,7 @@ def stage_bars(console: Console) -> Iterator[StageProgress]:
         TimeRemainingColumn(),
     )
     with Progress(*columns, console=console, speed_estimate_period=RATE_WINDOW_S) as progress:
-        bars: dict[str, int] = {}
+        bars: dict[str, TaskID] = {}
 
         def update(stage: str, done: int, total: int) -> None:
             if stage not in bars:

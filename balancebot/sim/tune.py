@@ -28,7 +28,7 @@ import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 import tomli_w
@@ -167,7 +167,7 @@ def open_study(storage_url: str, name: str, seed: int) -> Any:
             )
     except Exception as err:  # SQLAlchemy's errors for a bad URL or an unreachable server
         raise UsageError(f"--storage {storage_url}: {type(err).__name__}: {err}") from None
-    directions = ["minimize"] * len(OBJECTIVES)
+    directions: list[Literal["minimize"]] = ["minimize"] * len(OBJECTIVES)
     study = optuna.create_study(
         storage=storage, study_name=name, directions=directions, load_if_exists=True
     )
@@ -241,7 +241,7 @@ def profile_difference(robot: RobotProfile, base: RobotProfile) -> dict:
     """The tables and fields of ``robot`` that differ from ``base`` (lists as lists)."""
 
     def diff(a: dict, b: dict) -> dict:
-        out = {}
+        out: dict[str, Any] = {}
         for key, value in a.items():
             if isinstance(value, dict):
                 sub = diff(value, b[key])

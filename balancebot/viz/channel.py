@@ -52,7 +52,7 @@ def pack_set_transform(path: str, T: np.ndarray, head: bytes | None = None) -> b
 
 def pack_columns(path: str, columns: list[float], head: bytes | None = None) -> bytes:
     """:func:`pack_set_transform` of the 4×4 given as its 16 cells column by column."""
-    cells = [_FLOAT64] * 32
+    cells: list[float] = [_FLOAT64] * 32
     cells[1::2] = columns
     return (head or set_transform_head(path)) + _MATRIX.pack(*cells)
 
@@ -67,7 +67,7 @@ class Channel:
 
         self._zmq, self._pack = zmq, umsgpack.packb
         self.timeout_s = timeout_s
-        self.socket = zmq.Context.instance().socket(zmq.DEALER)
+        self.socket: zmq.Socket[bytes] = zmq.Context.instance().socket(zmq.DEALER)
         self.socket.setsockopt(zmq.LINGER, 0)
         self.socket.connect(zmq_url)
         # Plain int flags and the backend's bound methods: the sugar's enum arithmetic and
@@ -143,7 +143,7 @@ def probe(zmq_url: str, timeout_s: float) -> None:
     """Ask the server at ``zmq_url`` for its web address; :class:`ViewerError` if silent."""
     import zmq
 
-    socket = zmq.Context.instance().socket(zmq.REQ)
+    socket: zmq.Socket[bytes] = zmq.Context.instance().socket(zmq.REQ)
     socket.setsockopt(zmq.LINGER, 0)
     socket.setsockopt(zmq.RCVTIMEO, int(timeout_s * 1e3))
     try:

@@ -348,7 +348,7 @@ class Viewer(Closing):
             material = g.MeshBasicMaterial(color=COP_COLORS[frame.cop_class])
             ch.set_object(f"{SCENE}/cop", g.Sphere(0.03), material)
             self._cop_class = frame.cop_class
-        ch.set_transform(f"{SCENE}/cop", translation(*frame.cop_W[:2], 0.03))
+        ch.set_transform(f"{SCENE}/cop", translation(frame.cop_W[0], frame.cop_W[1], 0.03))
         edge = frame.edge_W
         if edge is None:
             self._show(f"{SCENE}/edge", False)
