@@ -15,7 +15,8 @@ $(STAMP): pyproject.toml
 sim: $(STAMP)
 	$(BIN)/balancebot sim
 
-test: $(STAMP)
+test: lint
+	$(BIN)/mypy
 	$(BIN)/python -m pytest -n 2 -q
 
 bench: $(STAMP)
