@@ -32,4 +32,4 @@ format: $(STAMP)
 	$(BIN)/ruff check --fix balancebot tests
 
 clean:
-	rm -rf $(VENV) .pytest_cache .hypothesis
+	rm -rf $(VENV) .pytest_cache .hypothesis .mypy_cache
