@@ -15,7 +15,8 @@ $(STAMP): pyproject.toml
 sim: $(STAMP)
 	$(BIN)/balancebot sim
 
-test: $(STAMP)
+test: lint
+	$(BIN)/mypy
 	$(BIN)/python -m pytest -n 2 -q
 
 bench: $(STAMP)
@@ -31,4 +32,4 @@ format: $(STAMP)
 	$(BIN)/ruff check --fix balancebot tests
 
 clean:
-	rm -rf $(VENV) .pytest_cache .hypothesis
+	rm -rf $(VENV) .pytest_cache .hypothesis .mypy_cache

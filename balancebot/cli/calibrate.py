@@ -16,6 +16,7 @@ import re
 import time
 from collections.abc import Mapping
 from pathlib import Path
+from typing import Any
 
 import click
 from pydantic import ValidationError
@@ -225,7 +226,7 @@ def calibrate(
     click.echo(f"wrote {out_path} and {plot_path}")
 
 
-def _subject(**fields: object) -> SubjectProfile:
+def _subject(**fields: Any) -> SubjectProfile:
     """A validated subject profile; a value out of range is a :class:`UsageError`."""
     try:
         return SubjectProfile(**fields)

@@ -8,7 +8,7 @@ import contextlib
 import click
 
 from balancebot.drivers.emulators.netft import NetFTEmulator
-from balancebot.drivers.emulators.synthetic_person import MOTIONS, SyntheticPerson
+from balancebot.drivers.emulators.synthetic_person import MOTIONS, Motion, SyntheticPerson
 from balancebot.drivers.emulators.xsens import XsensEmulator
 
 
@@ -33,7 +33,7 @@ from balancebot.drivers.emulators.xsens import XsensEmulator
     help="Add one malformed datagram every N samples (0 = none).",
 )
 def emulate_xsens(
-    motion: str, host: str, port: int, rate: float, duration: float | None, garbage: int
+    motion: Motion, host: str, port: int, rate: float, duration: float | None, garbage: int
 ) -> None:
     """Stream a synthetic standing person as Xsens MVN datagrams (types 02, 20, 24)."""
     with XsensEmulator(SyntheticPerson(motion), host, port, rate, garbage) as emulator:

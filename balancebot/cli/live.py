@@ -4,12 +4,16 @@ from __future__ import annotations
 
 from collections.abc import Iterator
 from contextlib import contextmanager
+from typing import TYPE_CHECKING
 
 import click
 
+if TYPE_CHECKING:
+    from balancebot.viz import Viewer
+
 
 @contextmanager
-def live_view() -> Iterator[object]:
+def live_view() -> Iterator[Viewer]:
     """The live 3D view (meshcat), closed when the run ends."""
     from balancebot.viz import Viewer
 

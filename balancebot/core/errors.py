@@ -14,6 +14,8 @@ the tick notes them (:mod:`balancebot.core.outcomes`) and holds or stops. A prog
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 
 
@@ -24,7 +26,7 @@ class BalancebotError(Exception):
 class ProfileError(BalancebotError):
     """A profile file is missing, malformed or out of range (names the file and field)."""
 
-    def __init__(self, path: str, field: str, problem: str):
+    def __init__(self, path: str | Path, field: str, problem: str):
         self.path, self.field, self.problem = str(path), field, problem
         where = f"{self.path}: {field}" if field else self.path
         super().__init__(f"{where}: {problem}")

@@ -15,6 +15,8 @@ from typing import Protocol
 import numpy as np
 
 from balancebot.core.geometry import convex_hull
+from balancebot.core.profiles import SubjectProfile
+from balancebot.core.types import FloatArray
 
 Pose2 = tuple[float, float, float, float]  # (x, y, cos ψ, sin ψ): a horizontal pose
 
@@ -33,7 +35,7 @@ class FeetSize(Protocol):
     def stance_width(self) -> float: ...
 
 
-def foot_pose2(T_W_foot: np.ndarray) -> Pose2:
+def foot_pose2(T_W_foot: FloatArray) -> Pose2:
     """Horizontal pose of a foot in W: ankle (x, y) and the heading of its x axis.
 
     A foot at (0.1, 0.2) pointing along y (its heading normalised):
@@ -65,7 +67,7 @@ def feet_pose2(left: Pose2, right: Pose2) -> Pose2:
     return 0.5 * (left[0] + right[0]), 0.5 * (left[1] + right[1]), hc / n, hs / n
 
 
-def T_W_F(T_W_foot_left: np.ndarray, T_W_foot_right: np.ndarray) -> np.ndarray:
+def T_W_F(T_W_foot_left: FloatArray, T_W_foot_right: FloatArray) -> FloatArray:
     """Feet frame F in W (4, 4): origin on the floor midway between the ankles, x the mean
     horizontal heading of the feet, z up.
 
@@ -123,20 +125,20 @@ def foot_outline(subject: FeetSize) -> list[tuple[float, float]]:
     return [(heel, -w), (toe, -w), (toe, w), (heel, w)]
 
 
-def support_hull(left: Pose2, right: Pose2, outline: list[tuple[float, float]]) -> np.ndarray:
+def support_hull(left: Pose2, right: Pose2, outline: list[tuple[float, float]]) -> FloatArray:
     """Support polygon (N, 2), ccw: convex hull of both feet's outlines placed at their poses."""
     return convex_hull(transform_points(left, outline) + transform_points(right, outline))
 
 
 def support_polygon_W(
-    T_W_foot_left: np.ndarray, T_W_foot_right: np.ndarray, subject: FeetSize
-) -> np.ndarray:
+    T_W_foot_left: FloatArray, T_W_foot_right: FloatArray, subject: FeetSize
+) -> FloatArray:
     """Support polygon (N, 2) in W, ccw: convex hull of both feet's heel and toe corners."""
     left, right = foot_pose2(T_W_foot_left), foot_pose2(T_W_foot_right)
     return support_hull(left, right, foot_outline(subject))
 
 
-def nominal_support_F(subject: FeetSize) -> np.ndarray:
+def nominal_support_F(subject: SubjectProfile) -> FloatArray:
     """Support polygon (N, 2) in F, ccw, for parallel feet ``stance_width`` apart (ankle to
     ankle), the left foot at y = +stance_width/2."""
     half = 0.5 * subject.stance_width

@@ -9,7 +9,7 @@ from __future__ import annotations
 import tomllib
 from collections.abc import Mapping
 from pathlib import Path
-from typing import Annotated, Literal
+from typing import Annotated, Any, Literal
 
 import numpy as np
 import tomli_w
@@ -287,7 +287,7 @@ class SubjectProfile(_Section):
         return self
 
 
-def _read(path: Path) -> dict:
+def _read(path: Path) -> dict[str, Any]:
     try:
         return tomllib.loads(path.read_text(encoding="utf-8"))
     except FileNotFoundError:
@@ -298,7 +298,7 @@ def _read(path: Path) -> dict:
         raise ProfileError(path, "", f"not valid TOML: {err}") from None
 
 
-def _validate(source: Path | str, data: Mapping, model: type[BaseModel]) -> BaseModel:
+def _validate(source: Path | str, data: Mapping[str, Any], model: type[BaseModel]) -> BaseModel:
     """``data`` as ``model``; a :class:`ProfileError` naming ``source`` and the first field."""
     try:
         return model.model_validate(data)
@@ -315,7 +315,7 @@ def _load(path: Path, model: type[BaseModel]) -> BaseModel:
     return _validate(path, _read(path), model)
 
 
-def overlaid(base: Mapping, overlay: Mapping) -> dict:
+def overlaid(base: Mapping[str, Any], overlay: Mapping[str, Any]) -> dict[str, Any]:
     """``base`` with ``overlay`` on top, table by table: a table merges field by field, any
     other value (numbers, strings, lists) replaces the base's whole."""
     merged = dict(base)
@@ -338,7 +338,7 @@ def load_robot(path: Path | str = DEFAULT_ROBOT) -> RobotProfile:
     return _validate(path, data, RobotProfile)  # type: ignore[return-value]
 
 
-def robot_with(robot: RobotProfile, overlay: Mapping, source: str) -> RobotProfile:
+def robot_with(robot: RobotProfile, overlay: Mapping[str, Any], source: str) -> RobotProfile:
     """``robot`` with the nested ``overlay`` ({section: {field: value}}) laid over it,
     validated like a file (errors name ``source`` and the field)."""
     return _validate(source, overlaid(robot.model_dump(), overlay), RobotProfile)  # type: ignore[return-value]

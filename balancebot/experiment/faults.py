@@ -24,6 +24,7 @@ from balancebot.analysis.runlog import read_run_log
 from balancebot.control.strategies import STRATEGIES
 from balancebot.core.errors import UsageError
 from balancebot.core.feet import Pose2
+from balancebot.core.interfaces import Clock, MocapSource, Robot, WrenchSource
 from balancebot.core.outcomes import Mode, StopReason
 from balancebot.core.physics import GRAVITY_M_S2 as GRAVITY
 from balancebot.core.profiles import RobotProfile, SubjectProfile
@@ -157,8 +158,10 @@ def fault_roles(
     plant: Plant, spec: FaultSpec, injection: Injection | None, seed: int, dz_F: np.ndarray
 ) -> tuple[Roles, RecordingRobot]:
     """The plant's roles with ``spec``'s wrapper in place (the robot always recorded)."""
-    mocap, wrench, clock = plant.mocap, plant.wrench_source, plant.clock
-    inner_robot = plant.robot
+    mocap: MocapSource = plant.mocap
+    wrench: WrenchSource = plant.wrench_source
+    clock: Clock = plant.clock
+    inner_robot: Robot = plant.robot
     if injection is not None and spec.role == "robot" and spec.kind == "drift":
         inner_robot = DriftingOdometry(plant.robot, injection, ODOMETRY_DRIFT_RAD_S)
     failing = injection if spec.role == "robot" and spec.kind == "raise" else None

@@ -68,6 +68,8 @@ def sigkill_run(
         stdout=subprocess.DEVNULL,
         stderr=subprocess.PIPE,
     )
+    stderr = proc.stderr
+    assert stderr is not None  # a pipe: stderr=PIPE
     flushes: list[tuple[float, float]] = []  # (wall, loop time of the last row)
     size = -1
     deadline = time.monotonic() + timeout_s
@@ -75,7 +77,7 @@ def sigkill_run(
         while True:
             if proc.poll() is not None:
                 raise DriverError(
-                    f"balancebot run --sim ended before the kill: {proc.stderr.read().decode()}"
+                    f"balancebot run --sim ended before the kill: {stderr.read().decode()}"
                 )
             if time.monotonic() > deadline:
                 raise DriverError(f"no log past {kill_at_s} s within {timeout_s} s")
@@ -96,7 +98,7 @@ def sigkill_run(
         if proc.poll() is None:
             proc.kill()
             proc.wait()
-        proc.stderr.close()
+        stderr.close()
     return _measure_kill(out_dir, flushes, kill_wall)
 
 

@@ -21,7 +21,11 @@ from typing import Literal
 import numpy as np
 
 from balancebot.core.errors import DriverError
-from balancebot.core.interfaces import HumanSample, RobotState, WrenchReading
+from balancebot.core.interfaces import (
+    HumanSample,
+    RobotState,
+    WrenchReading,
+)
 from balancebot.robot.model import base_q_for_handle
 from balancebot.sim.plant import Plant
 

@@ -196,14 +196,19 @@ class SyntheticPerson:
         hand = wrist if self.hand_W is None else np.asarray(self.hand_W(t), dtype=float)
         poses[Segment.RIGHT_HAND] = (hand, q_forearm)
         identity = np.array([1.0, 0.0, 0.0, 0.0])
-        for side, foot, toe in (
+        feet: tuple[tuple[Literal["left", "right"], Segment, Segment], ...] = (
             ("left", Segment.LEFT_FOOT, Segment.LEFT_TOE),
             ("right", Segment.RIGHT_FOOT, Segment.RIGHT_TOE),
-        ):
+        )
+        for side, foot, toe in feet:
             poses[foot] = (self.ankle_W(side), identity)
             poses[toe] = (self.ankle_W(side) + np.asarray(TOE_OFFSET_M), identity)
         return tuple(
-            SegmentPose(int(s), tuple(map(float, p)), tuple(map(float, q)))
+            SegmentPose(
+                int(s),
+                (float(p[0]), float(p[1]), float(p[2])),
+                (float(q[0]), float(q[1]), float(q[2]), float(q[3])),
+            )
             for s, (p, q) in sorted(poses.items())
         )
 

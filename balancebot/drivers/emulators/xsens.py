@@ -12,6 +12,8 @@ import time
 from collections.abc import Sequence
 from typing import Literal
 
+import numpy as np
+
 from balancebot.core.closing import Closing
 from balancebot.core.errors import DriverError
 from balancebot.drivers.emulators.synthetic_person import SyntheticPerson
@@ -97,14 +99,21 @@ class XsensEmulator(Closing):
         person, scale, axes = self.person, self._position_scale, self._axes
         stamp = {"time_code_ms": int(t * 1000) & 0xFFFFFFFF}
 
-        def sent(v_W: Sequence[float]) -> tuple[float, ...]:
-            return tuple(float(v_W[i]) * scale for i in axes)
+        i, j, k = axes
+
+        def sent(v_W: Sequence[float] | np.ndarray) -> tuple[float, float, float]:
+            return float(v_W[i]) * scale, float(v_W[j]) * scale, float(v_W[k]) * scale
 
         segments = [
             SegmentPose(
                 s.segment_id,
                 sent(s.position),
-                (s.quaternion_wxyz[0], *(s.quaternion_wxyz[1 + i] for i in axes)),
+                (
+                    s.quaternion_wxyz[0],
+                    s.quaternion_wxyz[1 + i],
+                    s.quaternion_wxyz[1 + j],
+                    s.quaternion_wxyz[1 + k],
+                ),
             )
             for s in person.segment_poses(t)
         ]
