@@ -24,12 +24,12 @@ bench: $(STAMP)
 	$(BIN)/balancebot bench --sim
 
 lint: $(STAMP)
-	$(BIN)/ruff check balancebot tests
-	$(BIN)/ruff format --check balancebot tests
+	$(BIN)/ruff check balancebot tests cli.py
+	$(BIN)/ruff format --check balancebot tests cli.py
 
 format: $(STAMP)
-	$(BIN)/ruff format balancebot tests
-	$(BIN)/ruff check --fix balancebot tests
+	$(BIN)/ruff format balancebot tests cli.py
+	$(BIN)/ruff check --fix balancebot tests cli.py
 
 clean:
 	rm -rf $(VENV) .pytest_cache .hypothesis .mypy_cache
