@@ -10,7 +10,7 @@ import pybullet as pb
 import pytest
 from pybullet_utils.bullet_client import BulletClient
 
-from balancebot.balance.anthropometry import DELEVA, PAIRED, foot_size, sagittal_body
+from balancebot.core.anthropometry import DELEVA, PAIRED, foot_size, sagittal_body
 from balancebot.sim.behaviour import (
     Behaviour,
     BehaviourParams,

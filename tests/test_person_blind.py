@@ -15,7 +15,7 @@ from balancebot.sim.population import draw_population
 PACKAGE = Path(__file__).resolve().parents[1] / "balancebot"
 PERSON = [
     *(PACKAGE / "sim" / name for name in ("person.py", "behaviour.py", "population.py")),
-    PACKAGE / "balance" / "anthropometry.py",
+    PACKAGE / "core" / "anthropometry.py",
 ]
 TRIALS = PACKAGE / "analysis" / "trials.py"  # reads the logged DZ state, never the strategy
 STRATEGY_WORDS = {"strategy", "strategies", "fsa", "mba", "hwa", "transparent"}

@@ -25,9 +25,9 @@ from rich.live import Live
 from rich.text import Text
 
 from balancebot.analysis.plots import plot_calibration
-from balancebot.balance.anthropometry import foot_size
 from balancebot.balance.calibration import CalibrationRecorder, Excursions
 from balancebot.cli.options import robot_option
+from balancebot.core.anthropometry import foot_size
 from balancebot.core.errors import UsageError
 from balancebot.core.geometry import area
 from balancebot.core.profiles import (

@@ -15,7 +15,6 @@ from typing import Protocol
 import numpy as np
 
 from balancebot.core.geometry import convex_hull
-from balancebot.core.profiles import SubjectProfile
 from balancebot.core.types import FloatArray
 
 Pose2 = tuple[float, float, float, float]  # (x, y, cos ψ, sin ψ): a horizontal pose
@@ -138,7 +137,7 @@ def support_polygon_W(
     return support_hull(left, right, foot_outline(subject))
 
 
-def nominal_support_F(subject: SubjectProfile) -> FloatArray:
+def nominal_support_F(subject: FeetSize) -> FloatArray:
     """Support polygon (N, 2) in F, ccw, for parallel feet ``stance_width`` apart (ankle to
     ankle), the left foot at y = +stance_width/2."""
     half = 0.5 * subject.stance_width

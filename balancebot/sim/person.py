@@ -41,7 +41,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from balancebot.balance.anthropometry import DELEVA, SagittalBody, sagittal_body
+from balancebot.core.anthropometry import DELEVA, SagittalBody, sagittal_body
 from balancebot.core.physics import GRAVITY_M_S2 as G
 from balancebot.core.profiles import SubjectProfile
 from balancebot.sim.behaviour import BehaviourParams, BodyView, Limits, PersonCommand

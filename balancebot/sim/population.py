@@ -19,7 +19,7 @@ from typing import Any
 
 import numpy as np
 
-from balancebot.balance.anthropometry import Sex, foot_size, sagittal_body
+from balancebot.core.anthropometry import Sex, foot_size, sagittal_body
 from balancebot.core.profiles import SubjectProfile
 from balancebot.sim.behaviour import BehaviourParams
 from balancebot.sim.person import ANKLE_SETS, ArmParams, PersonParams, pendulum

@@ -23,7 +23,7 @@ from balancebot.drivers.emulators.synthetic_person import JOINTS, TOE_OFFSET_M, 
 from balancebot.drivers.mvn import Segment
 
 if TYPE_CHECKING:
-    from balancebot.balance.anthropometry import SagittalBody
+    from balancebot.core.anthropometry import SagittalBody
     from balancebot.runtime.loop import TickResult
     from balancebot.sim.person import Person
 

@@ -29,7 +29,7 @@ import numpy as np
 
 from balancebot.analysis.report import read_meta
 from balancebot.analysis.runlog import RunLogData, RunLogError, read_run_log
-from balancebot.balance.anthropometry import SagittalBody, sagittal_body
+from balancebot.core.anthropometry import SagittalBody, sagittal_body
 from balancebot.core.feet import Pose2, foot_outline, support_hull
 from balancebot.core.profiles import SubjectProfile
 from balancebot.viz.frame import (
