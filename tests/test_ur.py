@@ -42,6 +42,9 @@ class StandIn:
 
 
 @pytest.fixture
+#: One speed command, then the stop on close: decelerate, end the script, disconnect.
+COMMAND_THEN_STOP = ["speedJ", "speedStop", "stopScript", "disconnect"]
+
 def rtde():
     control = StandIn(speedJ=True, initPeriod=lambda: time.monotonic())
     receive = StandIn(
@@ -134,12 +137,7 @@ def test_stop_after_a_failed_command(rtde):
     control.fail["speedJ"] = RuntimeError("RTDE connection lost")
     with pytest.raises(DriverError, match="speedJ failed"), make_arm(control, receive) as arm:
         arm.command(np.zeros(6))
-    assert [n for n, _ in motion_calls(control)] == [
-        "speedJ",
-        "speedStop",
-        "stopScript",
-        "disconnect",
-    ]
+    assert [n for n, _ in motion_calls(control)] == COMMAND_THEN_STOP
 
 
 def test_stopscript_is_sent_even_when_speedstop_fails(rtde):
@@ -158,12 +156,7 @@ def test_close_on_context_exit(rtde):
     control, receive = rtde
     with make_arm(control, receive) as arm:
         arm.command(np.zeros(6))
-    assert [n for n, _ in motion_calls(control)] == [
-        "speedJ",
-        "speedStop",
-        "stopScript",
-        "disconnect",
-    ]
+    assert [n for n, _ in motion_calls(control)] == COMMAND_THEN_STOP
 
 
 def test_connection_failure_is_actionable(rtde):

@@ -3,7 +3,11 @@ a Dask cluster (see :mod:`balancebot.experiment.sweep` and :mod:`balancebot.expe
 
 from __future__ import annotations
 
+import functools
+from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import click
 from rich.console import Console
@@ -31,23 +35,40 @@ people_options = (
 )
 
 
-def campaign_options(command):
-    """The people, trials, seed and where the trials run: shared by sweep and tune."""
+@dataclass(frozen=True)
+class CampaignArgs:
+    """The people, trials, seed and where the trials run, as ``sweep`` and ``tune`` take them."""
+
+    subjects: int
+    subject_path: Path | None
+    trials: int
+    seed: int
+    workers: int
+    cluster: str | None
+
+    def people(self, strategies: tuple[str, ...]) -> tuple[CampaignConfig, People]:
+        """The campaign each point or evaluation runs, and its people."""
+        if self.subject_path is not None:
+            config = CampaignConfig(1, self.trials, strategies, self.seed, self.workers)
+            return config, subject_people(load_subject(self.subject_path))
+        config = CampaignConfig(self.subjects, self.trials, strategies, self.seed, self.workers)
+        return config, drawn_people(config)
+
+
+def campaign_options(command: Callable[..., None]) -> Callable[..., None]:
+    """The options of :class:`CampaignArgs`, handed to ``command`` as ``campaign``."""
+
+    @functools.wraps(command)
+    def with_campaign(
+        *args: Any, subjects: int, subject_path: Path | None, trials: int, seed: int,
+        workers: int, cluster: str | None, **kwargs: Any,
+    ) -> None:  # fmt: skip
+        campaign = CampaignArgs(subjects, subject_path, trials, seed, workers, cluster)
+        command(*args, campaign=campaign, **kwargs)
+
     for option in reversed(people_options):
-        command = option(command)
-    return command
-
-
-def campaign_people(
-    subjects: int, subject_path: Path | None, trials: int, strategies: tuple[str, ...],
-    seed: int, workers: int,
-) -> tuple[CampaignConfig, People]:  # fmt: skip
-    """The campaign each point or evaluation runs, and its people."""
-    if subject_path is not None:
-        config = CampaignConfig(1, trials, strategies, seed, workers)
-        return config, subject_people(load_subject(subject_path))
-    config = CampaignConfig(subjects, trials, strategies, seed, workers)
-    return config, drawn_people(config)
+        with_campaign = option(with_campaign)
+    return with_campaign
 
 
 @click.command()
@@ -68,12 +89,7 @@ def sweep(
     robot_path: Path,
     sets: tuple[str, ...],
     strategies: str,
-    subjects: int,
-    subject_path: Path | None,
-    trials: int,
-    seed: int,
-    workers: int,
-    cluster: str | None,
+    campaign: CampaignArgs,
     out_dir: Path | None,
 ) -> None:
     """A grid over robot and person parameters: one campaign per point, the same people and
@@ -81,23 +97,23 @@ def sweep(
     from balancebot.experiment.sweep import parse_axes, render_table, run_sweep, write_sweep
 
     robot = load_robot(robot_path)
-    config, people = campaign_people(
-        subjects, subject_path, trials, opts.parse_strategies(strategies), seed, workers
-    )
+    config, people = campaign.people(opts.parse_strategies(strategies))
     axes = parse_axes(sets, robot, people)
     points = 1
     for axis in axes:
         points *= len(axis.values.numbers)
     out_dir = out_dir or opts.default_out("sweep")
     console = Console()
-    with make_executor(workers, cluster) as executor:
+    with make_executor(campaign.workers, campaign.cluster) as executor:
         console.print(
             f"balancebot sweep: {points} points × {config.subjects} subjects × "
-            f"{len(config.strategies)} strategies × {trials} trials on {executor.name} → {out_dir}"
+            f"{len(config.strategies)} strategies × {config.trials} trials on {executor.name} → "
+            f"{out_dir}"
         )
         with stage_bars(console) as progress:
             rows = run_sweep(axes, config, robot, people, executor, progress)
-    meta = {**campaign_config_dict(config, robot), "subject_file": str(subject_path or "")}
+    subject_file = str(campaign.subject_path or "")
+    meta = {**campaign_config_dict(config, robot), "subject_file": subject_file}
     write_sweep(out_dir, axes, rows, meta)
     console.print(render_table(axes, rows))
     console.print(f"results in {out_dir}")
@@ -139,12 +155,7 @@ def tune(
     strategy: str,
     param_specs: tuple[str, ...],
     budget: int,
-    subjects: int,
-    subject_path: Path | None,
-    trials: int,
-    seed: int,
-    workers: int,
-    cluster: str | None,
+    campaign: CampaignArgs,
     storage: str | None,
     out_dir: Path | None,
 ) -> None:
@@ -163,18 +174,19 @@ def tune(
 
     robot = load_robot(robot_path)
     params = parse_params(param_specs, robot)
-    config, people = campaign_people(subjects, subject_path, trials, (strategy,), seed, workers)
+    config, people = campaign.people((strategy,))
+    seed = campaign.seed
     out_dir = out_dir or opts.default_out("tune")
     out_dir.mkdir(parents=True, exist_ok=True)
     storage = storage or f"sqlite:///{(out_dir / 'study.db').resolve()}"
-    who = people.profiles[0].id if subject_path else f"{config.subjects} virtual"
+    who = people.profiles[0].id if campaign.subject_path else f"{config.subjects} virtual"
     study = open_study(storage, study_name(strategy, params, config, who), seed)
     console = Console()
-    with make_executor(workers, cluster) as executor:
+    with make_executor(campaign.workers, campaign.cluster) as executor:
         console.print(
             f"balancebot tune: {strategy.upper()}, study {study.study_name} "
             f"({len(study.trials)} evaluations so far) + {budget}; each {config.subjects} "
-            f"subjects × {trials} trials on {executor.name} → {out_dir}"
+            f"subjects × {config.trials} trials on {executor.name} → {out_dir}"
         )
         with stage_bars(console) as progress:
             profiles = calibrated_profiles(

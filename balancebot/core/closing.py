@@ -1,4 +1,4 @@
-"""A base for objects that own a connection, socket or file: ``with obj:`` closes it."""
+"""Bases for objects that own a connection, socket or file: ``with obj:`` closes it."""
 
 from __future__ import annotations
 
@@ -18,3 +18,27 @@ class Closing(abc.ABC):
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+class StoppingDevice(Closing):
+    """A device connection whose :meth:`close` stops the device first, then releases the
+    connection even if the stop failed; once."""
+
+    _closed = False
+
+    @abc.abstractmethod
+    def stop(self) -> None:
+        """Bring the device to rest (by its own means)."""
+
+    @abc.abstractmethod
+    def _disconnect(self) -> None:
+        """Release the connection."""
+
+    def close(self) -> None:
+        if self._closed:
+            return
+        self._closed = True
+        try:
+            self.stop()
+        finally:
+            self._disconnect()

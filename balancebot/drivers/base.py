@@ -36,7 +36,7 @@ from typing import Any
 
 import numpy as np
 
-from balancebot.core.closing import Closing
+from balancebot.core.closing import StoppingDevice
 from balancebot.core.errors import DriverError
 from balancebot.core.profiles import BaseEndpoint
 
@@ -106,7 +106,7 @@ def nearest(name: str, candidates: list[str]) -> str:
     return f" (nearest existing: {match[0]})" if match else ""
 
 
-class SummitBase(Closing):
+class SummitBase(StoppingDevice):
     """rosbridge client of the base at ``ws://host:port``; zero twist on stop and on close.
 
     ``command()`` may be called every loop tick; it publishes at most ``publish_rate_hz``
@@ -155,7 +155,6 @@ class SummitBase(Closing):
         self._odom = self._lib.Topic(self._ros, endpoint.odom_topic, "nav_msgs/Odometry")
         self._odom.subscribe(self._on_odometry)
         self._stopped = False
-        self._closed = False
         self._wait_for_odometry(odom_timeout_s)
 
     @property
@@ -196,17 +195,11 @@ class SummitBase(Closing):
         if self.connected:
             self._publish(0.0, 0.0, 0.0)
 
-    def close(self) -> None:
-        """Stop, unadvertise, unsubscribe and close the connection; safe to call more than once."""
-        if self._closed:
-            return
-        self._closed = True
-        try:
-            self.stop()
-        finally:
-            self._cmd.unadvertise()
-            self._odom.unsubscribe()
-            self._ros.close()
+    def _disconnect(self) -> None:
+        """Unadvertise, unsubscribe and close the connection (after the stop)."""
+        self._cmd.unadvertise()
+        self._odom.unsubscribe()
+        self._ros.close()
 
     def _publish(self, vx: float, vy: float, wz: float) -> None:
         self._last_publish = time.monotonic()

@@ -33,7 +33,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from balancebot.core.closing import Closing
+from balancebot.core.closing import StoppingDevice
 from balancebot.core.errors import DriverError
 from balancebot.core.interfaces import Clock, WrenchReading
 from balancebot.core.profiles import ControlSection, LimitsSection, UrEndpoint
@@ -81,7 +81,7 @@ def parse_polyscope_version(reply: str) -> tuple[int, int, int] | None:
     return None if match is None else (int(match[1]), int(match[2]), int(match[3]))
 
 
-class URArm(Closing):
+class URArm(StoppingDevice):
     """UR arm streamed with ``speedJ`` at ``control.rate_hz``; stops on every exit path.
 
     :meth:`arm_watchdog` arms the controller's watchdog at ``endpoint.watchdog_hz`` (call it
@@ -120,7 +120,6 @@ class URArm(Closing):
             self.receive_interface.disconnect()
             raise
         self._stopped = False
-        self._closed = False
         self._timestamp: float | None = None
         self._timestamp_changed_at = now()
         self.watchdog_armed = False
@@ -210,16 +209,10 @@ class URArm(Closing):
         if errors:
             raise DriverError(f"UR at {self._host}: stopping failed: {errors[0]}") from errors[0]
 
-    def close(self) -> None:
-        """Stop, then disconnect both RTDE interfaces; safe to call more than once."""
-        if self._closed:
-            return
-        self._closed = True
-        try:
-            self.stop()
-        finally:
-            self.control_interface.disconnect()
-            self.receive_interface.disconnect()
+    def _disconnect(self) -> None:
+        """Disconnect both RTDE interfaces (after the stop)."""
+        self.control_interface.disconnect()
+        self.receive_interface.disconnect()
 
     def _ask_version(self, polyscope_version: Callable[[str], str]) -> str:
         try:
