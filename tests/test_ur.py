@@ -41,10 +41,11 @@ class StandIn:
         return [name for name, _ in self.calls]
 
 
-@pytest.fixture
 #: One speed command, then the stop on close: decelerate, end the script, disconnect.
 COMMAND_THEN_STOP = ["speedJ", "speedStop", "stopScript", "disconnect"]
 
+
+@pytest.fixture
 def rtde():
     control = StandIn(speedJ=True, initPeriod=lambda: time.monotonic())
     receive = StandIn(
