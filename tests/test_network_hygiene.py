@@ -49,7 +49,7 @@ def send_to(address: tuple[str, int], datagrams: list[bytes], source: str = LOOP
 def test_the_mvn_receiver_listens_only_on_its_configured_interface():
     endpoint = XsensEndpoint.model_construct(host=LOOPBACK, port=0, sender="")
     with XsensReceiver(endpoint, time.monotonic) as rx:
-        assert rx._socket.getsockname()[0] == LOOPBACK
+        assert rx.local_address[0] == LOOPBACK
         try:
             send_to((OTHER_LOOPBACK, rx.port), sample_datagrams(0), source=OTHER_LOOPBACK)
         except OSError:
@@ -67,7 +67,7 @@ def test_the_netft_client_reads_only_its_sensor():
         endpoint = NetftEndpoint(host=LOOPBACK, port=sensor.getsockname()[1])
         client = NetFTClient(endpoint, MonotonicClock())
         try:
-            local = client._sock.getsockname()
+            local = client.local_address
             record = rdt.pack_records([rdt.RdtRecord(1, 1, 0, (1, 2, 3, 4, 5, 6))])
             send_to(local, [record, b"junk"])  # another port on the same host
             time.sleep(0.05)

@@ -108,6 +108,12 @@ class NetFTClient:
         return f"{self._endpoint.host}:{self._endpoint.port}"
 
     @property
+    def local_address(self) -> tuple[str, int]:
+        """The socket's own (interface, UDP port), connected to the sensor's address."""
+        host, port = self._sock.getsockname()
+        return str(host), int(port)
+
+    @property
     def stats(self) -> NetFTStats:
         return NetFTStats(
             self._received,

@@ -205,9 +205,15 @@ class XsensReceiver(Closing):
         self._up_axis: str | None = None
 
     @property
+    def local_address(self) -> tuple[str, int]:
+        """The bound (interface, UDP port): the ephemeral port when the endpoint asked for 0."""
+        host, port = self._socket.getsockname()
+        return str(host), int(port)
+
+    @property
     def port(self) -> int:
         """The bound UDP port (the ephemeral one when the endpoint asked for port 0)."""
-        return self._socket.getsockname()[1]
+        return self.local_address[1]
 
     @property
     def stats(self) -> XsensStats:
