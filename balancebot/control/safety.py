@@ -6,8 +6,8 @@ Each tick, from the previous output ``u⁻``:
 1. a non-finite request latches a controlled stop (counted in ``nonfinite_count``);
 2. speed: the request is scaled by one factor ``s ≤ 1`` so that ``|q̇_i| ≤ qd_max_i`` (arm:
    UR16e limits × limits.joint_speed_scale), ``‖(ẋ, ẏ)‖ ≤ limits.base_speed`` and
-   ``|ψ̇| ≤ limits.base_yaw_rate`` (each at most the base controller's limit) — one factor keeps
-   the direction of motion;
+   ``|ψ̇| ≤ limits.base_yaw_rate`` (the robot's limits as the profile tightens them:
+   ``ROBOT_JOINTS.within``) — one factor keeps the direction of motion;
 3. rate: the change ``Δ = q̇ − u⁻`` is scaled by one factor so that ``|Δ_i| ≤ dt·a_i`` (arm:
    limits.arm_acceleration), ``‖Δ(ẋ, ẏ)‖ ≤ dt·limits.base_acceleration`` and
    ``|Δψ̇| ≤ dt·limits.base_yaw_acceleration``.
@@ -34,12 +34,7 @@ import numpy as np
 
 from balancebot.core.errors import UsageError
 from balancebot.core.profiles import RobotProfile
-from balancebot.robot.model import (
-    BASE_SPEED_MAX,
-    BASE_YAW_RATE_MAX,
-    JOINT_Q_MAX,
-    UR16E,
-)
+from balancebot.robot.model import N_JOINTS, ROBOT_JOINTS
 
 _EPS = 1e-12
 LIMIT_MARGIN = 0.01  # m or rad kept from every position limit while braking
@@ -49,26 +44,15 @@ class SafetyFilter:
     """Speed and acceleration caps, NaN rejection and the controlled stop; see the module doc."""
 
     def __init__(self, profile: RobotProfile):
-        limits = profile.limits
-        base_speed = min(limits.base_speed, BASE_SPEED_MAX)
-        self.qd_max = np.r_[
-            base_speed,
-            base_speed,
-            min(limits.base_yaw_rate, BASE_YAW_RATE_MAX),
-            [link.qd_max * limits.joint_speed_scale for link in UR16E],
-        ]
-        self.qdd_max = np.r_[
-            limits.base_acceleration,
-            limits.base_acceleration,
-            limits.base_yaw_acceleration,
-            np.full(len(UR16E), limits.arm_acceleration),
-        ]
-        self.q_max = JOINT_Q_MAX  # ± the joints' position limits (9)
+        joints = ROBOT_JOINTS.within(profile)
+        self.qd_max = joints.qd_max
+        self.qdd_max = joints.qdd_max
+        self.q_max = joints.q_max  # ± the joints' position limits
         self._qd_max = self.qd_max.tolist()
-        self._rate_dt, self._rate = 0.0, [0.0] * 9  # dt [s] and dt·qdd_max of the last filter
+        self._rate_dt, self._rate = 0.0, [0.0] * N_JOINTS  # dt [s], dt·qdd_max of the last filter
         self.stop_time_s = profile.safety.stop_time_s
         self.nonfinite_count = 0
-        self._u = np.zeros(9)
+        self._u = np.zeros(N_JOINTS)
         self._stop_u0: np.ndarray | None = None
         self._stop_T = 0.0
         self._stop_elapsed = 0.0
@@ -102,7 +86,7 @@ class SafetyFilter:
     def reset(self, qd: np.ndarray | None = None) -> None:
         """Leave the stop; the rate limit continues from ``qd`` (measured, default rest)."""
         self._stop_u0 = None
-        self._u = np.zeros(9) if qd is None else np.array(qd, dtype=float)
+        self._u = np.zeros(N_JOINTS) if qd is None else np.array(qd, dtype=float)
 
     def filter(self, qdot: np.ndarray, dt: float, q: np.ndarray | None = None) -> np.ndarray:
         """The command to send this tick (9), for the requested ``qdot`` over ``dt`` [s]; with
@@ -110,8 +94,8 @@ class SafetyFilter:
         if not (math.isfinite(dt) and dt > 0):
             raise UsageError(f"safety filter needs a positive tick, got dt = {dt}")
         request = np.asarray(qdot, dtype=float)
-        if request.shape != (9,):
-            raise UsageError(f"qdot must have 9 entries, got shape {request.shape}")
+        if request.shape != (N_JOINTS,):
+            raise UsageError(f"qdot must have {N_JOINTS} entries, got shape {request.shape}")
         values = request.tolist()
         if not all(map(math.isfinite, values)):
             self.nonfinite_count += 1
@@ -119,7 +103,7 @@ class SafetyFilter:
         if self._stop_u0 is not None:
             self._stop_elapsed += dt
             if self.stopped:
-                self._u = np.zeros(9)
+                self._u = np.zeros(N_JOINTS)
             else:
                 self._u = self._stop_u0 * (1.0 - self._stop_elapsed / self._stop_T)
                 if q is not None:

@@ -18,9 +18,10 @@ With the measured q and the handle pose ``x = (p, R) = T_W_handle(q)`` (world fr
   ``λw ‖q_arm + Δq_arm − q_pref‖² + (1 − λ)w ‖Δq_arm‖²``: a joints task with the fixed target
   q_pref plus an L2 term on the arm, so no target changes from tick to tick; one L2 task holds
   that term and ik.regularization on all joints;
-- constraints ``q_min ≤ q + Δq ≤ q_max``, ``|Δq| ≤ dt·qd_max`` (arm: URDF × joint_speed_scale;
-  base: the profile's base_speed / base_yaw_rate, at most the URDF's)) and the base's planar
-  speed inside a polygon inscribed in the circle of radius base_speed;
+- constraints ``q_min ≤ q + Δq ≤ q_max``, ``|Δq| ≤ dt·qd_max`` (the robot's limits as the
+  profile tightens them, ``ROBOT_JOINTS.within``, set in PlaCo: arm × joint_speed_scale, base
+  base_speed / base_yaw_rate) and the base's planar speed inside a polygon inscribed in the
+  circle of radius base_speed;
 - no posture drift while the loop holds or nobody loads the handle
   (:meth:`WholeBody.hold_posture`): the robot does not move in the null space on its own;
 - output ``q̇ = Δq/dt`` (9): base ẋ, ẏ [m/s], ψ̇ [rad/s] in W, then the arm rates [rad/s].
@@ -38,7 +39,7 @@ import placo
 from balancebot.core.errors import IKError, UsageError
 from balancebot.core.interfaces import RobotState, Target
 from balancebot.core.profiles import RobotProfile
-from balancebot.robot.model import ARM_JOINTS, JOINT_NAMES
+from balancebot.robot.model import ARM_JOINTS, JOINT_NAMES, N_JOINTS, ROBOT_JOINTS
 
 HANDLE_FRAME = "handle"
 SENSOR_FRAME = "ft_sensor"
@@ -60,17 +61,14 @@ class WholeBody:
         model = self.robot.model
         self._q_idx = self._contiguous([self.robot.get_joint_offset(n) for n in JOINT_NAMES])
         self._v_idx = self._contiguous([self.robot.get_joint_v_offset(n) for n in JOINT_NAMES])
-        self.q_min = np.array(model.lowerPositionLimit)[self._q_idx]
-        self.q_max = np.array(model.upperPositionLimit)[self._q_idx]
+        joints = ROBOT_JOINTS.within(profile)
+        self.q_min, self.q_max, self.qd_max = joints.q_min, joints.q_max, joints.qd_max
         self._q_min_list, self._q_max_list = self.q_min.tolist(), self.q_max.tolist()
-        limits = profile.limits
-        qd_urdf = np.array(model.velocityLimit)[self._v_idx]
-        base_qd = (limits.base_speed, limits.base_speed, limits.base_yaw_rate)
-        self.qd_max = np.r_[
-            np.minimum(base_qd, qd_urdf[:3]), qd_urdf[3:] * limits.joint_speed_scale
-        ]
         self.base_speed = float(self.qd_max[0])
-        for name, qd in zip(JOINT_NAMES, self.qd_max, strict=True):
+        for name, low, high, qd in zip(
+            JOINT_NAMES, self.q_min, self.q_max, self.qd_max, strict=True
+        ):
+            self.robot.set_joint_limits(name, float(low), float(high))
             self.robot.set_velocity_limit(name, float(qd))
         self._q_full = np.array(self.robot.state.q)
         self._q_full[:7] = (0, 0, 0, 0, 0, 0, 1)  # masked floating base at the origin
@@ -180,8 +178,8 @@ class WholeBody:
         feasible; a QP failure raises :class:`IKError`.
         """
         q = np.asarray(state.q, dtype=float)
-        if q.shape != (9,):
-            raise UsageError(f"RobotState.q must have 9 entries, got shape {q.shape}")
+        if q.shape != (N_JOINTS,):
+            raise UsageError(f"RobotState.q must have {N_JOINTS} entries, got shape {q.shape}")
         q_list = q.tolist()
         for value, low, high in zip(q_list, self._q_min_list, self._q_max_list, strict=True):
             if not low <= value <= high:  # rare: clip (NaN stays and is caught below)

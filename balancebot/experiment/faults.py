@@ -37,7 +37,7 @@ from balancebot.experiment.campaign import (
 )
 from balancebot.experiment.executor import LocalPool, run_ordered
 from balancebot.experiment.sigkill import sigkill_run
-from balancebot.robot.model import URDF_PATH
+from balancebot.robot.model import ARM, N_JOINTS, ROBOT_JOINTS, URDF_PATH
 from balancebot.runtime.loop import ControlTick, LoopSummary, Roles
 from balancebot.runtime.session import run_session
 from balancebot.sim.faults import (
@@ -297,29 +297,20 @@ def fault_roles(
     return Roles(mocap, wrench, robot, clock), robot
 
 
-def _qdd_max(robot: RobotProfile) -> np.ndarray:
-    lim = robot.limits
-    return np.r_[
-        lim.base_acceleration,
-        lim.base_acceleration,
-        lim.base_yaw_acceleration,
-        np.full(6, lim.arm_acceleration),
-    ]
-
-
 def controlled_stop(commands: Sequence[np.ndarray], robot: RobotProfile) -> bool:
     """The commands end at rest and never change faster than the acceleration limits."""
     if not commands:
         return True
     q = np.array(commands)
-    steps_ok = np.all(np.abs(np.diff(q, axis=0)) <= _qdd_max(robot) * robot.control.dt * 1.0001)
+    qdd_max = ROBOT_JOINTS.within(robot).qdd_max
+    steps_ok = np.all(np.abs(np.diff(q, axis=0)) <= qdd_max * robot.control.dt * 1.0001)
     return bool(steps_ok and not q[-1].any())
 
 
 def _settle_after_stop(plant: Plant, seconds: float) -> None:
     """The person goes on with the robot commanded to rest (it decelerates in the plant)."""
     for _ in range(round(seconds / plant.control_dt)):
-        plant.robot.command(np.zeros(9))
+        plant.robot.command(np.zeros(N_JOINTS))
         plant.clock.wait()
 
 
@@ -373,9 +364,7 @@ def run_cell(
         rows_expected = round(summary.duration_s / dt) + 1
         holds = int(np.count_nonzero(log["mode"] == "hold"))
         injected = [i for i, f in enumerate(log["fault"]) if EVENT_PREFIX + fault in f]
-        limits = np.array(
-            [plant.client.getJointInfo(plant.robot_id, j)[9] for j in plant.robot_joints[3:]]
-        )
+        limits = ROBOT_JOINTS.q_max[ARM]
         arm_q = np.column_stack([log[f"q{i}"] for i in range(1, 7)])
         assist = log["f_assist"][np.isfinite(log["f_assist"])]
         rest_s = _rest_after(recorder, trials.released_t, robot.safety.rest_speed)

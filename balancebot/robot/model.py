@@ -20,11 +20,16 @@ from pathlib import Path
 
 import numpy as np
 
+from balancebot.robot.joints import JointSet
+
 URDF_PATH = Path(__file__).resolve().parent / "models" / "kairos.urdf"
 
 BASE_JOINTS = ("base_x", "base_y", "base_yaw")
 ARM_JOINTS = ("shoulder_pan", "shoulder_lift", "elbow", "wrist_1", "wrist_2", "wrist_3")
 JOINT_NAMES = BASE_JOINTS + ARM_JOINTS
+N_JOINTS = len(JOINT_NAMES)
+BASE = slice(0, len(BASE_JOINTS))  # base_x, base_y, base_yaw in a joint vector
+ARM = slice(len(BASE_JOINTS), N_JOINTS)  # the six arm joints
 ARM_LINKS = (
     "shoulder_link",
     "upper_arm_link",
@@ -92,8 +97,20 @@ CARRIAGE_MASS_KG = 0.01  # base_x / base_y intermediate links: numerical, not ph
 # (the UR convention), so shoulder_pan ≈ 0 reaches forward.
 ARM_MOUNT_B = (0.10, 0.0, BASE_CLEARANCE_M + BASE_SIZE_M[2])
 ARM_MOUNT_YAW = np.pi
-# Joint position limits (9) of the URDF, ± these: base x, y [m], yaw [rad], the arm joints [rad].
-JOINT_Q_MAX = np.r_[BASE_TRAVEL_M, BASE_TRAVEL_M, 2 * np.pi, [link.q_limit for link in UR16E]]
+# The joints and their hardware limits, from which the URDF's limit tags are written. Position
+# limits ± base x, y [m], yaw [rad], the arm joints [rad]; accelerations: the base controller's
+# yaw limit only (none sourced for the base's x, y or the arm: inf).
+_Q_MAX = np.r_[BASE_TRAVEL_M, BASE_TRAVEL_M, 2 * np.pi, [link.q_limit for link in UR16E]]
+ROBOT_JOINTS = JointSet(
+    names=JOINT_NAMES,
+    base=BASE,
+    arm=ARM,
+    q_min=-_Q_MAX,
+    q_max=_Q_MAX,
+    qd_max=np.r_[BASE_SPEED_MAX, BASE_SPEED_MAX, BASE_YAW_RATE_MAX, [k.qd_max for k in UR16E]],
+    qdd_max=np.r_[np.inf, np.inf, BASE_YAW_ACCELERATION_MAX, np.full(len(UR16E), np.inf)],
+    effort_max=np.r_[BASE_FORCE_MAX, BASE_FORCE_MAX, BASE_TORQUE_MAX, [k.effort for k in UR16E]],
+)
 ARM_BASE_MASS_KG = 4.0  # UR ROS description value ("might be incorrect")
 
 # Tool: F/T sensor and handle along the flange z axis (handle CoM matches wrench.handle_com_S).
@@ -278,6 +295,12 @@ def _joint(
     return text + "</joint>\n"
 
 
+def _limit(name: str) -> tuple[float, float, float, float]:
+    """(lower, upper, effort, velocity) of joint ``name`` from :data:`ROBOT_JOINTS`."""
+    j, r = ROBOT_JOINTS.names.index(name), ROBOT_JOINTS
+    return float(r.q_min[j]), float(r.q_max[j]), float(r.effort_max[j]), float(r.qd_max[j])
+
+
 def _base_urdf() -> str:
     identity = np.eye(4)
     carriage = _inertial(CARRIAGE_MASS_KG, identity, np.eye(3) * 1e-4)
@@ -288,12 +311,13 @@ def _base_urdf() -> str:
         translation(0, 0, 0.019),
         _cylinder_inertia(ARM_BASE_MASS_KG, 0.075, 0.038),
     )
-    xy_limit = (-BASE_TRAVEL_M, BASE_TRAVEL_M, BASE_FORCE_MAX, BASE_SPEED_MAX)
     return (
         _link("world")
-        + _joint("base_x", "prismatic", "world", "base_x_link", identity, "1 0 0", xy_limit)
+        + _joint("base_x", "prismatic", "world", "base_x_link", identity, "1 0 0", _limit("base_x"))
         + _link("base_x_link", carriage)
-        + _joint("base_y", "prismatic", "base_x_link", "base_y_link", identity, "0 1 0", xy_limit)
+        + _joint(
+            "base_y", "prismatic", "base_x_link", "base_y_link", identity, "0 1 0", _limit("base_y")
+        )
         + _link("base_y_link", carriage)
         + _joint(
             "base_yaw",
@@ -302,7 +326,7 @@ def _base_urdf() -> str:
             "base_link",
             identity,
             "0 0 1",
-            (-2 * np.pi, 2 * np.pi, BASE_TORQUE_MAX, BASE_YAW_RATE_MAX),
+            _limit("base_yaw"),
         )  # fmt: skip
         + _link(
             "base_link",
@@ -319,8 +343,7 @@ def _arm_urdf() -> tuple[str, str, np.ndarray]:
     text = ""
     parent, T_parent_joint = "arm_base", np.eye(4)
     for name, link_name, link in zip(ARM_JOINTS, ARM_LINKS, UR16E, strict=True):
-        limit = (-link.q_limit, link.q_limit, link.effort, link.qd_max)
-        text += _joint(name, "revolute", parent, link_name, T_parent_joint, "0 0 1", limit)
+        text += _joint(name, "revolute", parent, link_name, T_parent_joint, "0 0 1", _limit(name))
         F = dh_transform(link, 0.0)  # link frame → DH frame i
         ixx, iyy, izz, ixy, ixz, iyz = link.inertia
         inertia = np.array([[ixx, ixy, ixz], [ixy, iyy, iyz], [ixz, iyz, izz]])

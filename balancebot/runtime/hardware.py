@@ -39,9 +39,12 @@ from balancebot.drivers.netft import NetFTClient, check_sensor_counts
 from balancebot.drivers.ur import RtdeLibrary, URArm, URClock, URFlangeWrench
 from balancebot.drivers.xsens import XsensReceiver
 from balancebot.robot.model import (
+    ARM,
     ARM_JOINTS,
+    BASE,
     JOINT_NAMES,
-    JOINT_Q_MAX,
+    N_JOINTS,
+    ROBOT_JOINTS,
     T_B_ft_sensor,
     T_B_handle,
     T_W_base,
@@ -53,8 +56,7 @@ from balancebot.runtime.loop import Roles
 from balancebot.runtime.realtime import die_with_parent
 
 LOOPBACK = "127.0.0.1"
-Q_MAX = JOINT_Q_MAX  # the URDF's joint position limits (9), ± these
-Q_MIN = -Q_MAX
+Q_MIN, Q_MAX = ROBOT_JOINTS.q_min, ROBOT_JOINTS.q_max  # the joints' position limits
 ARM_Q_TOLERANCE_RAD = 0.3  # largest start-up distance of an arm joint from ik.preferred_arm_q
 STARTUP_TIMEOUT_S = 3.0  # for the first mocap sample and the first F/T reading
 # Dry run: the handle at the synthetic person's right hand height, in front of them, in W [m]
@@ -67,14 +69,14 @@ EMULATOR_START_S = 10.0  # s for the dry run's emulator process to bind and star
 
 def handle_W(q: np.ndarray) -> np.ndarray:
     """Grip point (3,) of the handle in W [m] at joint state ``q`` (9)."""
-    return (T_W_base(q[:3]) @ T_B_handle(q[3:]))[:3, 3]
+    return (T_W_base(q[BASE]) @ T_B_handle(q[ARM]))[:3, 3]
 
 
 def handle_weight_S(q: np.ndarray, wrench: WrenchSection) -> np.ndarray:
     """What an unloaded sensor reads at joint state ``q`` (9): the handle's weight in S,
     ``[f (N); τ (N·m)]`` with the moment about the sensor origin (mass and CoM from the profile).
     """
-    return unloaded_reading_S((T_W_base(q[:3]) @ T_B_ft_sensor(q[3:]))[:3, :3], wrench)
+    return unloaded_reading_S((T_W_base(q[BASE]) @ T_B_ft_sensor(q[ARM]))[:3, :3], wrench)
 
 
 #: White noise of the emulated sensor [N ×3, N·m ×3]: a live sensor's counts change every
@@ -194,7 +196,7 @@ def dry_run_roles(
     arm_q = np.array(robot.ik.preferred_arm_q)
     T_M_O = T_W_base(base_q_for_handle(np.array(DRY_RUN_HANDLE_XY_W), arm_q))  # odometry in M
     context = multiprocessing.get_context("fork")
-    shared_q = context.Array("d", 9, lock=False)
+    shared_q = context.Array("d", N_JOINTS, lock=False)
     stand_in = _SharedStandIn(
         shared_q, np.r_[0.0, 0.0, 0.0, arm_q], robot.control.dt, Q_MIN, Q_MAX, now=clock.now
     )
@@ -249,7 +251,7 @@ def startup_checks(roles: Roles, robot: RobotProfile, timeout_s: float = STARTUP
     sample_seen = reading_seen = False
     t0 = roles.clock.now()
     while not (sample_seen and reading_seen) and roles.clock.now() - t0 < timeout_s:
-        roles.robot.command(np.zeros(9))
+        roles.robot.command(np.zeros(N_JOINTS))
         sample_seen = roles.mocap.latest() is not None or sample_seen
         reading_seen = roles.wrench_source.latest() is not None or reading_seen
         roles.clock.wait()
@@ -321,11 +323,11 @@ def _joint_problems(q: np.ndarray, robot: RobotProfile) -> list[str]:
                 "bring it back inside before running"
             )
     preferred = np.array(robot.ik.preferred_arm_q)
-    far = np.abs(q[3:] - preferred) > ARM_Q_TOLERANCE_RAD
+    far = np.abs(q[ARM] - preferred) > ARM_Q_TOLERANCE_RAD
     if far.any():
         names = ", ".join(
             f"{name} {value:.2f} rad (preferred {want:.2f})"
-            for name, value, want, is_far in zip(ARM_JOINTS, q[3:], preferred, far, strict=True)
+            for name, value, want, is_far in zip(ARM_JOINTS, q[ARM], preferred, far, strict=True)
             if is_far
         )
         problems.append(

@@ -22,7 +22,7 @@ import numpy as np
 
 from balancebot.core.errors import DriverError
 from balancebot.core.interfaces import HumanSample, RobotState, WrenchReading
-from balancebot.robot.model import base_q_for_handle
+from balancebot.robot.model import ARM, ROBOT_JOINTS, base_q_for_handle
 from balancebot.sim.plant import Plant
 
 EVENT_PREFIX = "inject:"
@@ -294,9 +294,8 @@ def start_near_limit(plant: Plant, joint: int, margin_rad: float) -> None:
     """Put arm ``joint`` (0-5) ``margin_rad`` inside its lower limit, the base moved so the
     handle stays in the person's hand (a point grip: the handle's roll does not matter)."""
     q, _ = plant.joint_state_P()
-    arm_q = np.array(q[3:])
-    lower = plant.client.getJointInfo(plant.robot_id, plant.robot_joints[3 + joint])[8]
-    arm_q[joint] = lower + margin_rad
+    arm_q = np.array(q[ARM])
+    arm_q[joint] = ROBOT_JOINTS.q_min[ARM][joint] + margin_rad
     hand, _ = plant.person.hand_W()
     base_q = base_q_for_handle(np.array(hand[:2]), arm_q, float(q[2]))
     for j, value in zip(plant.robot_joints, [*base_q, *arm_q], strict=True):

@@ -10,8 +10,8 @@ the person's feet and heading). The loop registers M to O; nothing in it knows P
 
 Physics at ``PHYSICS_DT_S`` with gravity; each control tick
 (``robot_profile.control.dt``) runs the person's behaviour once and several physics steps.
-The robot is the URDF with a fixed base, velocity-controlled (VELOCITY_CONTROL with the URDF
-efforts as max forces, the commanded rates clipped to the URDF speed limits and ramped at the
+The robot is the URDF with a fixed base, velocity-controlled (VELOCITY_CONTROL with the joints'
+efforts as max forces, the commanded rates clipped to their speed limits and ramped at the
 profile's acceleration limits), standing in front of the person (base yaw π) with the handle
 where the person's hand is at the start. Hand and handle are coupled by a spring–damper computed
 here, ``F = K (p_handle − p_hand) + D (v_handle − v_hand)``, applied +F to the hand and −F to
@@ -34,6 +34,8 @@ from balancebot.core.profiles import RobotProfile, SubjectProfile
 from balancebot.core.vec3 import rotate, rotate_back, rows
 from balancebot.robot.model import (
     JOINT_NAMES,
+    N_JOINTS,
+    ROBOT_JOINTS,
     URDF_PATH,
     T_B_handle,
     base_q_for_handle,
@@ -163,14 +165,14 @@ class _Robot:
 
     def command(self, qdot: np.ndarray) -> None:
         rates = np.asarray(qdot, dtype=float).tolist()
-        if len(rates) != 9 or not all(map(math.isfinite, rates)):
-            raise ValueError(f"robot command must be 9 finite joint rates, got {qdot!r}")
+        if len(rates) != N_JOINTS or not all(map(math.isfinite, rates)):
+            raise ValueError(f"robot command must be {N_JOINTS} finite joint rates, got {qdot!r}")
         _, _, c, s = self.T_P_O
         rates[0], rates[1] = c * rates[0] - s * rates[1], s * rates[0] + c * rates[1]
         self._plant.set_qdot_target(rates)
 
     def stop(self) -> None:
-        self._plant.set_qdot_target([0.0] * 9)
+        self._plant.set_qdot_target([0.0] * N_JOINTS)
 
 
 class _Clock:
@@ -265,18 +267,16 @@ class Plant:
         joints, links = {}, {}
         for j in range(c.getNumJoints(self.robot_id)):
             info = c.getJointInfo(self.robot_id, j)
-            joints[info[1].decode()] = (j, info[10], info[11])
+            joints[info[1].decode()] = j
             links[info[12].decode()] = j
         missing = [n for n in JOINT_NAMES if n not in joints]
         missing += [n for n in (SENSOR_LINK, HANDLE_LINK) if n not in links]
         if missing:
             raise ValueError(f"{urdf_path}: missing joints or links {missing}")
-        self.robot_joints = [joints[n][0] for n in JOINT_NAMES]
-        self._max_force = [joints[n][1] for n in JOINT_NAMES]
-        self._max_speed = [joints[n][2] for n in JOINT_NAMES]
-        lim = self.profile.limits
-        max_acc = [lim.base_acceleration, lim.base_acceleration, lim.base_yaw_acceleration]
-        max_acc += [lim.arm_acceleration] * 6
+        self.robot_joints = [joints[n] for n in JOINT_NAMES]
+        self._max_force = ROBOT_JOINTS.effort_max.tolist()
+        self._max_speed = ROBOT_JOINTS.qd_max.tolist()
+        max_acc = ROBOT_JOINTS.within(self.profile).qdd_max.tolist()
         self._max_rate_step = [a * PHYSICS_DT_S for a in max_acc]  # per physics step
         self.sensor_link, self.handle_link = links[SENSOR_LINK], links[HANDLE_LINK]
         self.handle_mass = c.getDynamicsInfo(self.robot_id, self.handle_link)[0]
@@ -289,15 +289,15 @@ class Plant:
         for j, q in zip(self.robot_joints, [*base_q, *arm_q], strict=True):
             c.resetJointState(self.robot_id, j, float(q), 0.0)
         self._sensor_in_handle()
-        self._qdot_command = [0.0] * 9  # as commanded
-        self._qdot_target = [0.0] * 9  # the command clipped to the speed limits
-        self._qdot_applied = [0.0] * 9
+        self._qdot_command = [0.0] * N_JOINTS  # as commanded
+        self._qdot_target = [0.0] * N_JOINTS  # the command clipped to the speed limits
+        self._qdot_applied = [0.0] * N_JOINTS
         self._ramping = False
         c.setJointMotorControlArray(
             self.robot_id,
             self.robot_joints,
             pb.VELOCITY_CONTROL,
-            targetVelocities=[0.0] * 9,
+            targetVelocities=[0.0] * N_JOINTS,
             forces=self._max_force,
         )
 
