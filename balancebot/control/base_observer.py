@@ -21,6 +21,8 @@ import math
 
 import numpy as np
 
+from balancebot.robot.model import BASE
+
 BASE_RESYNC_M = 0.25  # m (or rad) between estimate and odometry beyond which q̂ is reset
 
 
@@ -33,16 +35,16 @@ class BaseObserver:
         self._u = [0.0, 0.0, 0.0]
 
     def reset(self, q_odom: np.ndarray) -> None:
-        self._q = np.asarray(q_odom[:3], dtype=float).tolist()
+        self._q = np.asarray(q_odom[BASE], dtype=float).tolist()
         self._u = [0.0, 0.0, 0.0]
 
     def commanded(self, qdot: np.ndarray) -> None:
         """The base rates (ẋ, ẏ, ψ̇) sent this tick (W); they move q̂ at the next update."""
-        self._u = qdot[:3].tolist()
+        self._u = qdot[BASE].tolist()
 
     def update(self, q_odom: np.ndarray) -> np.ndarray:
         """``q̂`` after this tick's odometry (3,)."""
-        odom = q_odom[:3].tolist()
+        odom = q_odom[BASE].tolist()
         if self._q is None:
             self.reset(np.array(odom))
             return np.array(odom)

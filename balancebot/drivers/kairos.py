@@ -15,6 +15,7 @@ from balancebot.core.errors import DriverError
 from balancebot.core.interfaces import Clock, RobotState
 from balancebot.drivers.base import SummitBase
 from balancebot.drivers.ur import URArm
+from balancebot.robot.model import ARM, BASE, N_JOINTS
 
 
 def base_twist_from_world_rates(rates_W: np.ndarray, yaw_rad: float) -> np.ndarray:
@@ -47,11 +48,11 @@ class KairosRobot(Closing):
     def command(self, qdot: np.ndarray) -> None:
         """qdot (9): base (ẋ, ẏ, ψ̇) in W [m/s, rad/s] and 6 arm joint rates [rad/s]."""
         qdot = np.asarray(qdot, dtype=float)
-        if qdot.shape != (9,) or not np.all(np.isfinite(qdot)):
-            raise DriverError(f"refusing joint rates {qdot!r}: need 9 finite values")
-        twist_B = base_twist_from_world_rates(qdot[:3], self._base.odometry().yaw_rad)
+        if qdot.shape != (N_JOINTS,) or not np.all(np.isfinite(qdot)):
+            raise DriverError(f"refusing joint rates {qdot!r}: need {N_JOINTS} finite values")
+        twist_B = base_twist_from_world_rates(qdot[BASE], self._base.odometry().yaw_rad)
         self._base.command(*twist_B)
-        self._arm.command(qdot[3:])
+        self._arm.command(qdot[ARM])
 
     def stop(self) -> None:
         """Zero base twist, then the arm's speedStop/stopScript; first failure re-raised after."""

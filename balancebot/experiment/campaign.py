@@ -33,7 +33,7 @@ from balancebot.control.strategies import STRATEGIES
 from balancebot.core.errors import UsageError
 from balancebot.core.profiles import DzSection, RobotProfile, SubjectProfile
 from balancebot.experiment.executor import Executor, InProcess, LocalPool, run_ordered
-from balancebot.robot.model import URDF_PATH
+from balancebot.robot.model import N_JOINTS, URDF_PATH
 from balancebot.runtime.loop import ControlTick, LoopSummary, Observer, Roles
 from balancebot.runtime.session import run_session
 from balancebot.sim.person import PersonParams
@@ -160,7 +160,7 @@ def calibrate(vs: VirtualSubject, robot: RobotProfile, seed: int) -> SubjectProf
         plant.behaviour.start_calibration(plant.t)
         recorder = CalibrationRecorder(vs.profile)
         while plant.behaviour.state == "calibration":
-            plant.robot.command(np.zeros(9))
+            plant.robot.command(np.zeros(N_JOINTS))
             sample = plant.mocap.latest()
             if sample is not None:
                 recorder.ingest(sample)

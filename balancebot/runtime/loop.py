@@ -50,7 +50,7 @@ from balancebot.core.interfaces import (
 )
 from balancebot.core.physics import GRAVITY_M_S2 as GRAVITY
 from balancebot.core.profiles import RobotProfile, SubjectProfile
-from balancebot.robot.model import ARM_MOUNT_B, T_S_HANDLE
+from balancebot.robot.model import ARM_MOUNT_B, BASE, N_JOINTS, T_S_HANDLE
 from balancebot.runtime.recording import LOG_COLUMNS, RunLog
 
 
@@ -153,7 +153,7 @@ class ControlTick:
         """The state with the base pose from :class:`BaseObserver` (odometry corrected, not
         delayed): what the kinematics and the IK's feedback use."""
         q = state.q.copy()
-        q[:3] = self.base_observer.update(state.q)
+        q[BASE] = self.base_observer.update(state.q)
         return RobotState(state.t, q, state.qd)
 
     def _bounds(self, z_start_m: float) -> Bounds:
@@ -305,7 +305,7 @@ class ControlTick:
         except IKError as err:
             fault = fault or f"ik: {err}"
             self.safety.begin_stop()
-            qdot = np.zeros(9)
+            qdot = np.zeros(N_JOINTS)
         if self.safety.stopping:
             mode = "stop"
         qdot = self.safety.filter(qdot, self.dt, state.q)
@@ -368,7 +368,7 @@ class ControlTick:
     @staticmethod
     def _arm_base_xy(q: np.ndarray) -> np.ndarray:
         """Horizontal position (2,) [m] in W of the arm's base (the mount on the base)."""
-        x, y, yaw = q[:3].tolist()
+        x, y, yaw = q[BASE].tolist()
         c, s = math.cos(yaw), math.sin(yaw)
         mx, my = ARM_MOUNT_B[0], ARM_MOUNT_B[1]
         return np.array((x + c * mx - s * my, y + s * mx + c * my))

@@ -19,6 +19,7 @@ import numpy as np
 from balancebot import __version__
 from balancebot.core.errors import DriverError
 from balancebot.core.interfaces import WrenchReading
+from balancebot.robot.model import N_JOINTS
 from balancebot.runtime.loop import ControlTick, Extra, LoopSummary, Observer, Roles, run_loop
 from balancebot.runtime.recording import LOG_COLUMNS, RunLog, write_json_atomic
 
@@ -39,7 +40,7 @@ def collect_rest_readings(roles: Roles, n: int, timeout_s: float) -> list[Wrench
     readings: list[WrenchReading] = []
     t0 = roles.clock.now()
     while len(readings) < n:
-        roles.robot.command(np.zeros(9))
+        roles.robot.command(np.zeros(N_JOINTS))
         reading = roles.wrench_source.latest()
         if reading is not None:
             readings.append(reading)
