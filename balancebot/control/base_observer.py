@@ -22,6 +22,7 @@ import math
 import numpy as np
 
 from balancebot.core.types import FloatArray
+from balancebot.robot.model import BASE
 
 BASE_RESYNC_M = 0.25  # m (or rad) between estimate and odometry beyond which q̂ is reset
 
@@ -40,11 +41,11 @@ class BaseObserver:
 
     def commanded(self, qdot: FloatArray) -> None:
         """The base rates (ẋ, ẏ, ψ̇) sent this tick (W); they move q̂ at the next update."""
-        self._u = qdot[:3].tolist()
+        self._u = qdot[BASE].tolist()
 
     def update(self, q_odom: FloatArray) -> FloatArray:
         """``q̂`` after this tick's odometry (3,)."""
-        odom = q_odom[:3].tolist()
+        odom = q_odom[BASE].tolist()
         if self._q is None:
             self.reset(np.array(odom))
             return np.array(odom)
