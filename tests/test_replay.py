@@ -12,7 +12,7 @@ import pybullet as pb
 import pytest
 from pybullet_utils.bullet_client import BulletClient
 
-from balancebot import cli
+from balancebot.cli import app
 from balancebot.cli.run import run_hardware
 from balancebot.core.profiles import DEFAULT_ROBOT, DEFAULT_SUBJECT, load_robot, load_subject
 from balancebot.drivers.mvn import Segment
@@ -119,7 +119,7 @@ def test_a_replay_plays_to_the_end_in_the_viewer(sim_run: Path) -> None:
 def test_view_without_a_log_is_one_clear_line(tmp_path: Path, monkeypatch, capsys) -> None:
     monkeypatch.setattr(sys, "argv", ["balancebot", "view", str(tmp_path)])
     with pytest.raises(SystemExit) as exit_info:
-        cli.main()
+        app.main()
     assert exit_info.value.code == 2
     err = capsys.readouterr().err
     assert err == f"error: {tmp_path}: no run log (a run directory holds log.csv)\n"
