@@ -92,20 +92,19 @@ def test_an_unknown_strategy_is_refused(tmp_path):
 
 
 def test_a_refused_registration_exits_non_zero_with_the_reason(tmp_path, monkeypatch, capsys):
-    """The loop refuses to run on a bad fit: `run` says so in one line and does not succeed."""
+    """The loop refuses to run on a bad fit: `run` says so in one line and does not succeed.
+    The start-up motion (±2 cm) cannot reach a 9 cm spread, so the fit is refused."""
     from balancebot.cli.app import main
-    from balancebot.runtime.loop import ControlTick
 
-    monkeypatch.setattr(
-        ControlTick, "_finish_registration",
-        lambda self, t: "registration: residual 3.00 cm RMS above registration.residual_max_m",
-    )  # fmt: skip
-    args = ["run", "--dry-run", "--strategy", "fsa", "--duration", "3", "--out", str(tmp_path)]
-    monkeypatch.setattr("sys.argv", ["balancebot", *args])
+    robot = tmp_path / "robot.toml"
+    robot.write_text("[registration]\nmin_spread_m = 0.09\n")
+    args = ["run", "--dry-run", "--strategy", "fsa", "--duration", "3", "--robot", str(robot)]
+    monkeypatch.setattr("sys.argv", ["balancebot", *args, "--out", str(tmp_path)])
     with pytest.raises(SystemExit) as end:
         main()
     assert end.value.code == 2
     err = capsys.readouterr().err
-    assert "error: run refused: registration: residual 3.00 cm" in err
+    assert "error: run refused: registration: the handle moved" in err
+    assert "below registration.min_spread_m = 9.00 cm" in err
     assert "Traceback" not in err
     assert (tmp_path / "log.csv").exists()  # the attempt's log is kept
