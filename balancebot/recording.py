@@ -58,6 +58,7 @@ def _cell(value: object) -> str:
 
 #: ``%`` conversions that format a value of these types as ``_cell`` does (a NaN aside).
 _CONVERSIONS: dict[type, str] = {float: "%.10g", np.float64: "%.10g", int: "%d", bool: "%d"}
+_FLOATS = frozenset((float, np.float64))  # the types among them that may hold a NaN
 
 
 class RunLog(Closing):
@@ -72,8 +73,9 @@ class RunLog(Closing):
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._fd = os.open(self.path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
         self._pending: list[str] = []
-        #: per tuple of the row's value types: the line's ``%`` format, the cells ``_cell`` makes
-        self._formats: dict[tuple[type, ...], tuple[str, list[int]]] = {}
+        #: per tuple of the row's value types: the line's ``%`` format, the cells ``_cell``
+        #: makes, the float cells
+        self._formats: dict[tuple[type, ...], tuple[str, list[int], list[int]]] = {}
         self._last_flush_t = -math.inf
         self.rows_written = 0
         self._emit(",".join(self.columns) + "\n")
@@ -99,8 +101,8 @@ class RunLog(Closing):
     def _line(self, values: list[object]) -> str:
         """The CSV line of ``values`` (modified), the same text as ``_cell`` of each, joined:
         numbers go through one ``%`` format per combination of value types (cached), other
-        values through ``_cell``. ``%`` writes a NaN as "nan", so a line containing "nan" is
-        redone cell by cell."""
+        values through ``_cell``. ``%`` would write a NaN as "nan": NaN floats become None
+        first (an empty cell, as ``_cell`` writes them)."""
         if len(values) != len(self.columns):
             raise ValueError(f"{len(values)} values for {len(self.columns)} columns")
         kinds = tuple(map(type, values))
@@ -108,12 +110,17 @@ class RunLog(Closing):
             self._formats[kinds] = (
                 ",".join(_CONVERSIONS.get(k, "%s") for k in kinds) + "\n",
                 [i for i, k in enumerate(kinds) if k not in _CONVERSIONS],
+                [i for i, k in enumerate(kinds) if k in _FLOATS],
             )
-        fmt, text_cells = self._formats[kinds]
+        fmt, text_cells, float_cells = self._formats[kinds]
+        nans = [i for i in float_cells if values[i] != values[i]]  # only NaN differs from itself
+        if nans:
+            for i in nans:
+                values[i] = None
+            return self._line(values)
         for i in text_cells:
             values[i] = _cell(values[i])
-        line = fmt % tuple(values)
-        return line if "nan" not in line else ",".join(map(_cell, values)) + "\n"
+        return fmt % tuple(values)
 
     def flush(self) -> None:
         if self._pending and self._fd >= 0:
