@@ -9,7 +9,10 @@ the MVN world M, placed in P by ``mocap_world_P`` (x, y, yaw; default P itself, 
 the person's feet and heading). The loop registers M to O; nothing in it knows P.
 
 Physics at ``PHYSICS_DT_S`` with gravity; each control tick
-(``robot_profile.control.dt``) runs the person's behaviour once and several physics steps.
+(``robot_profile.control.dt``) runs the person's behaviour once and ``dt / PHYSICS_DT_S``
+physics steps: one at the default 500 Hz. The stiffest coupling, the grip spring and damper
+on the hand's effective mass (about 0.5 kg), has ``ω·dt ≈ 0.15`` and ``D·dt/m ≈ 0.4`` there,
+well inside the limit of 2 of an explicit step.
 The robot is the URDF with a fixed base, velocity-controlled (VELOCITY_CONTROL with the URDF
 efforts as max forces, the commanded rates clipped to the URDF speed limits and ramped at the
 profile's acceleration limits), standing in front of the person (base yaw π) with the handle
@@ -43,7 +46,7 @@ from balancebot.sim.bullet import pybullet as pb
 from balancebot.sim.person import Person, PersonParams
 from balancebot.vec3 import rotate, rotate_back, rows
 
-PHYSICS_DT_S = 0.001  # 1 kHz physics
+PHYSICS_DT_S = 0.002  # 500 Hz physics: one step per control tick of the default profile
 FT_NOISE_BLOCK = 1024  # F/T noise samples drawn at once
 SENSOR_LINK = "ft_sensor"
 HANDLE_LINK = "handle"
