@@ -11,8 +11,9 @@ import logging
 import math
 import os
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -24,7 +25,7 @@ from balancebot.kinematic_robot import KinematicRobot
 from balancebot.loop import ControlTick
 from balancebot.profiles import RobotProfile, SubjectProfile
 from balancebot.robot_model import URDF_PATH, base_q_for_handle
-from balancebot.sim.campaign import CampaignConfig, TrialJob, plan_trials, run_trial_job
+from balancebot.sim.campaign import CampaignConfig, plan_trials, run_trial_job
 from balancebot.sim.cohort import calibrated_profiles, drawn_people, trial_jobs
 from balancebot.sim.executor import DaskCluster, Executor, InProcess, LocalPool, run_ordered
 
@@ -124,11 +125,25 @@ def _import_the_simulation(_: int) -> int:
     return os.getpid()
 
 
-def _trials_per_s(executor: Executor, jobs: Sequence[TrialJob]) -> float:
+def _tasks_per_s(executor: Executor, fn: Callable[[Any], object], items: Sequence[Any]) -> float:
+    """Rate [tasks/s] of ``fn`` over ``items`` on ``executor``, its workers warmed up first."""
     run_ordered(executor, _import_the_simulation, range(2 * executor.workers))
     t0 = time.perf_counter()
-    run_ordered(executor, run_trial_job, jobs)
-    return len(jobs) / (time.perf_counter() - t0)
+    run_ordered(executor, fn, items)
+    return len(items) / (time.perf_counter() - t0)
+
+
+REFERENCE_TASKS = 8
+REFERENCE_ITERATIONS = 2_000_000  # about 0.1 s of pure Python per task
+
+
+def reference_task(n: int) -> int:
+    """CPU-bound pure Python without memory traffic or I/O: the machine's own 1 → 2 process
+    scaling, against which the campaign's is read."""
+    total = 0
+    for i in range(n):
+        total += i & 7
+    return total
 
 
 def bench_campaign(robot: RobotProfile, trials: int, strategy: str = "mba") -> dict:
@@ -136,7 +151,9 @@ def bench_campaign(robot: RobotProfile, trials: int, strategy: str = "mba") -> d
     here first) on 1 and on 2 local processes and on a Dask LocalCluster of 2 one-thread
     worker processes; the workers are started and warmed up before the clock starts.
     ``scaling`` = 2-process rate / 1-process rate (goal ≥ 1.8), ``efficiency`` = scaling / 2,
-    ``dask_vs_pool`` = the LocalCluster's rate / the 2-process pool's (goal ≥ 0.9)."""
+    ``dask_vs_pool`` = the LocalCluster's rate / the 2-process pool's (goal ≥ 0.9);
+    ``machine_scaling`` = the same ratio for :func:`reference_task`, timed on the same pools
+    right after the trials."""
     from distributed import LocalCluster
 
     config = CampaignConfig(subjects=2, trials=math.ceil(trials / 2), strategies=(strategy,))
@@ -145,10 +162,12 @@ def bench_campaign(robot: RobotProfile, trials: int, strategy: str = "mba") -> d
         people, [people.persons], robot, config.seed, InProcess(), lambda *_: None
     )[0]
     jobs = trial_jobs(plan_trials(config), robot, people.persons, profiles)[:trials]
-    with LocalPool(1) as pool:
-        one = _trials_per_s(pool, jobs)
-    with LocalPool(2) as pool:
-        two = _trials_per_s(pool, jobs)
+    reference = [REFERENCE_ITERATIONS] * REFERENCE_TASKS
+    rates = {}
+    for workers in (1, 2):
+        with LocalPool(workers) as pool:
+            rates[workers] = _tasks_per_s(pool, run_trial_job, jobs)
+            rates[-workers] = _tasks_per_s(pool, reference_task, reference)
     with (
         LocalCluster(
             n_workers=2,
@@ -159,13 +178,15 @@ def bench_campaign(robot: RobotProfile, trials: int, strategy: str = "mba") -> d
         ) as local,
         DaskCluster(local.scheduler_address) as dask,
     ):
-        on_dask = _trials_per_s(dask, jobs)
+        on_dask = _tasks_per_s(dask, run_trial_job, jobs)
+    one, two = rates[1], rates[2]
     return {
         "campaign_trials": len(jobs),
         "trials_per_s_1": one,
         "trials_per_s_2": two,
         "scaling": two / one,
         "efficiency": two / (2 * one),
+        "machine_scaling": rates[-2] / rates[-1],
         "dask_trials_per_s_2": on_dask,
         "dask_vs_pool": on_dask / two,
         "goal_scaling": 1.8,

@@ -98,7 +98,8 @@ def bench(
                 f"campaign ({result['campaign_trials']} {strategy} trials): "
                 f"{result['trials_per_s_1']:.2f} trials/s on 1 process, "
                 f"{result['trials_per_s_2']:.2f} on 2 = {result['scaling']:.2f}× "
-                f"(efficiency {100 * result['efficiency']:.0f} %, goal ≥ 1.8×); Dask LocalCluster "
+                f"(efficiency {100 * result['efficiency']:.0f} %, goal ≥ 1.8×; the machine gives "
+                f"pure Python {result['machine_scaling']:.2f}×); Dask LocalCluster "
                 f"of 2 workers {result['dask_trials_per_s_2']:.2f} trials/s = "
                 f"{100 * result['dask_vs_pool']:.0f} % of the pool's (goal ≥ 90 %)"
             )

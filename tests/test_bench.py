@@ -46,3 +46,4 @@ def test_the_console_carries_only_our_output_and_the_throughput() -> None:
     assert out["scaling"] == out["trials_per_s_2"] / out["trials_per_s_1"]
     assert out["efficiency"] == out["scaling"] / 2
     assert out["dask_vs_pool"] == out["dask_trials_per_s_2"] / out["trials_per_s_2"]
+    assert out["machine_scaling"] > 0.0
