@@ -6,11 +6,10 @@ import math
 from dataclasses import replace
 
 import numpy as np
-import pybullet as pb
 import pytest
 
 from balancebot.core.profiles import DzSection, RobotProfile, SubjectProfile
-from balancebot.robot.model import JOINT_NAMES
+from balancebot.robot.model import JOINT_NAMES, T_B_handle, T_W_base
 from balancebot.sim.plant import PHYSICS_DT_S, Plant
 from balancebot.sim.population import VirtualSubject, draw_population
 
@@ -61,9 +60,9 @@ def _names(pl: Plant) -> list[str]:
 def test_the_handle_starts_in_the_hand_in_front_of_the_person() -> None:
     pl = _plant()
     hand, _ = pl.person.hand_W()
-    handle, _ = pl._handle_state()
-    np.testing.assert_allclose(handle, hand, atol=1e-4)
     q_P, _ = pl.joint_state_P()
+    handle = (T_W_base(np.array(q_P[:3])) @ T_B_handle(np.array(q_P[3:])))[:3, 3]  # in P
+    np.testing.assert_allclose(handle, hand, atol=1e-4)
     assert q_P[2] == pytest.approx(np.pi)  # facing the person
     assert q_P[0] > 0.3  # the base stands in front of the person
     state = pl.robot.read()  # the base in its odometry frame: its start pose
@@ -238,9 +237,9 @@ def test_the_client_stays_connected_while_stepping() -> None:
     pl = _plant()
     pl.behaviour.start_trial(1, 0.0)
     _run(pl, 1.0, lambda p: np.zeros(9))
-    assert pb.isConnected(physicsClientId=pl.client._client)
+    assert pl.client.getConnectionInfo()["isConnected"]
     pl.close()
-    assert not pb.isConnected(physicsClientId=pl.client._client)
+    assert not pl.client.getConnectionInfo()["isConnected"]
 
 
 def test_three_worlds_mocap_in_its_world_base_in_its_odometry() -> None:

@@ -22,7 +22,7 @@ from balancebot.control.wholebody import WholeBody
 from balancebot.control.wrench import unloaded_reading_S
 from balancebot.core.interfaces import HumanSample, WrenchReading
 from balancebot.core.profiles import RobotProfile, SubjectProfile
-from balancebot.experiment.campaign import CampaignConfig, TrialJob, plan_trials, run_trial_job
+from balancebot.experiment.campaign import CampaignConfig, plan_trials, run_trial_job
 from balancebot.experiment.cohort import calibrated_profiles, drawn_people, trial_jobs
 from balancebot.experiment.executor import DaskCluster, Executor, InProcess, LocalPool, run_ordered
 from balancebot.robot.model import URDF_PATH, base_q_for_handle
