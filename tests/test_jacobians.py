@@ -26,7 +26,8 @@ from balancebot.core.physics import GRAVITY_M_S2 as G
 from balancebot.core.profiles import BalanceSection, load_robot, load_subject
 from balancebot.robot.model import URDF_PATH, base_q_for_handle
 from balancebot.sim.behaviour import PersonCommand
-from balancebot.sim.person import Person, arm_jacobian
+from balancebot.sim.body_kinematics import arm_jacobian
+from balancebot.sim.person import Person
 from balancebot.sim.population import draw_population
 
 PHYSICS_DT_S = 0.001

@@ -19,7 +19,9 @@ from balancebot.sim.behaviour import (
     PersonCommand,
     must_step,
 )
-from balancebot.sim.person import ArmParams, Person, PersonParams, arm_jacobian, pendulum
+from balancebot.sim.body_kinematics import arm_jacobian, pendulum
+from balancebot.sim.person import Person
+from balancebot.sim.person_params import ArmParams, PersonParams
 from balancebot.sim.population import VirtualSubject, draw_population
 
 DT = 0.001
@@ -144,10 +146,11 @@ def test_analytic_kinematics_match_pybullet() -> None:
     states = [c.getLinkState(p.id, k, computeLinkVelocity=1) for k in range(3)]
     com_above = sum(m * np.array(s[0]) for m, s in zip(masses, states, strict=True)) / sum(masses)
     x, _, vx, _ = p.com_xz()
-    x_above = (x * p.body.mass_kg - p._mf * p._foot_x) / p._ma
+    b = p.body
+    x_above = (x * b.mass_kg - b.feet_mass_kg * p.kinematics.feet_com_x_m) / b.mass_above_ankle_kg
     assert x_above == pytest.approx(com_above[0], abs=1e-6)
     vel_above = sum(m * np.array(s[6]) for m, s in zip(masses, states, strict=True)) / sum(masses)
-    assert vx * p.body.mass_kg / p._ma == pytest.approx(vel_above[0], abs=1e-6)
+    assert vx * b.mass_kg / b.mass_above_ankle_kg == pytest.approx(vel_above[0], abs=1e-6)
     assert c.getDynamicsInfo(p.id, 0)[2][1] == pytest.approx(p.body.body_inertia_kgm2)
 
 
@@ -243,14 +246,14 @@ def test_the_withdrawn_drive_is_the_same_forward_and_backward() -> None:
     form, Δx = the lean of the above-ankle CoM from quiet stance), whatever the direction —
     not a fraction of the distance from the ankle."""
     sim = Alone(COHORT[4])
-    p = sim.person
+    p, arm = sim.person, sim.person.params.arm
     q, w, d = p.limits.quiet_x_m, 0.3, 0.06
     for sign in (1, -1):
         onset = q + sign * d
         lean, _ = p.lean_reference(onset, 0.0)
-        hold = p._holding_torque(lean, p.params.arm.shoulder_rad, p.params.arm.elbow_rad)
+        hold = p.kinematics.holding_torque_Nm(lean, arm.shoulder_rad, arm.elbow_rad)
         deficit = sign * (_loss_torque(p, onset, w) - hold)  # > 0: less restoring torque
-        closed = w * p.weight_N * d * p.body.mass_kg / p._ma  # above-ankle CoM moves m/m_a·d
+        closed = w * p.weight_N * d * p.body.mass_kg / p.body.mass_above_ankle_kg  # x_a: m/m_a·d
         assert deficit == pytest.approx(closed, rel=0.03)
 
 
@@ -293,7 +296,8 @@ def test_the_held_person_rests_where_the_moments_about_the_ankle_balance() -> No
     e = p.q[0] - lean0
     sh, el = p.q[1], p.q[2]
     quiet, _ = p.lean_reference(p.limits.quiet_x_m, 0.0)
-    closed = 0.7 * p._holding_torque(lean0, sh, el) + 0.3 * p._holding_torque(quiet, sh, el)
+    hold = p.kinematics.holding_torque_Nm
+    closed = 0.7 * hold(lean0, sh, el) + 0.3 * hold(quiet, sh, el)
     closed -= (person.loss_intrinsic_frac_mgh + person.loss_reflex_frac_mgh) * p.mgh_Nm * e
     assert p.ankle_torque_Nm == pytest.approx(closed, rel=1e-3)
     assert p.com_xz()[0] > onset + 0.005  # the deficit carried the person past the onset
@@ -465,7 +469,7 @@ def test_a_push_moves_the_hand_across_the_ankle_to_hand_line(lean: float) -> Non
 
     hand, ankle = hand_and_ankle(0.0, 0.0)
     for e in (-0.01, 0.01):
-        moved, _ = hand_and_ankle(*p._push_offsets(lean, e))
+        moved, _ = hand_and_ankle(*p.kinematics.push_offsets(lean, e))
         step = moved - hand
         assert np.linalg.norm(step) == pytest.approx(abs(e) * p.body.forearm_length_m, rel=0.02)
         assert abs(step @ (hand - ankle)) < 0.02 * np.linalg.norm(step) * np.linalg.norm(

@@ -13,10 +13,14 @@ from balancebot.sim.plant import Plant
 from balancebot.sim.population import draw_population
 
 PACKAGE = Path(__file__).resolve().parents[1] / "balancebot"
-PERSON = [
-    *(PACKAGE / "sim" / name for name in ("person.py", "behaviour.py", "population.py")),
-    PACKAGE / "core" / "anthropometry.py",
-]
+SIM_PERSON = (
+    "person.py",
+    "person_params.py",
+    "body_kinematics.py",
+    "behaviour.py",
+    "population.py",
+)
+PERSON = [*(PACKAGE / "sim" / name for name in SIM_PERSON), PACKAGE / "core" / "anthropometry.py"]
 TRIALS = PACKAGE / "analysis" / "trials.py"  # reads the logged DZ state, never the strategy
 STRATEGY_WORDS = {"strategy", "strategies", "fsa", "mba", "hwa", "transparent"}
 

@@ -38,7 +38,7 @@ from balancebot.robot.model import N_JOINTS, URDF_PATH
 from balancebot.runtime.loop import ControlTick
 from balancebot.runtime.runner import LoopSummary, Observer, Roles
 from balancebot.runtime.session import run_session
-from balancebot.sim.person import PersonParams
+from balancebot.sim.person_params import PersonParams
 from balancebot.sim.plant import Plant
 from balancebot.sim.population import PopulationParams, VirtualSubject, draw_population
 

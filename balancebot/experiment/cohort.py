@@ -27,7 +27,7 @@ from balancebot.experiment.campaign import (
     population,
 )
 from balancebot.experiment.executor import Executor
-from balancebot.sim.person import PersonParams
+from balancebot.sim.person_params import PersonParams
 from balancebot.sim.population import VirtualSubject, body_gains_person
 
 Progress = Callable[[str, int, int], None]

@@ -71,7 +71,7 @@ from balancebot.sim.faults import (
     reexit_path,
     start_near_limit,
 )
-from balancebot.sim.person import PersonParams
+from balancebot.sim.person_params import PersonParams
 from balancebot.sim.plant import Plant
 
 AFTER_STOP_S = 2.0  # s the person is simulated on after an early stop, the robot at rest

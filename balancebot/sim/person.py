@@ -1,10 +1,8 @@
 """The simulated person in PyBullet: feet fixed, ankle pitch, straight body, shoulder and elbow.
 
-World frame W = feet frame F: origin on the floor midway between the ankles, x the way the
-person faces, z up. Joint angles (rad): ``lean`` about +y at the ankle (> 0 leans forward),
-``shoulder`` and ``elbow`` about −y (> 0 = flexion: the arm swings forward, the elbow bends).
-Absolute segment angles from the downward vertical, forward positive:
-``β1 = shoulder − lean`` (upper arm), ``β2 = shoulder + elbow − lean`` (forearm + hand).
+World frame W = feet frame F; joint angles ``lean``, ``shoulder``, ``elbow`` and the segment
+angles β1, β2 as in body_kinematics.py, which holds the geometry; the parameters are in
+person_params.py.
 
 Ankle torque (on the body, about +y), per physics step, in own control:
 ``τ = J θ̈_r − G(θ_r) − K_int(θ − θ_r) − B_int(θ̇ − θ̇_r) − K_P e(t − τ_d) − K_D ė(t − τ_d) + n``,
@@ -27,157 +25,28 @@ upward support; shear × ankle height and foot weight neglected) stays between h
 Arm: a relaxed grasp's joint impedance about its posture plus gravity compensation
 (Mussa-Ivaldi, Hogan & Bizzi 1985: tens of N·m/rad), so a hand force moves the elbow:
 ``Δq = K_q⁻¹ Jᵀ F`` (hand stiffness ``J⁻ᵀ K_q J⁻¹``). A voluntary push/pull
-(``cmd.elbow_offset_rad`` = e, read as the equivalent elbow rotation) is an arm extension
-planned in hand space: the posture's hand point moves by ``−e·l2`` along the unit vector
-perpendicular to the ankle→hand line (forward-down for a push, backward-up for a pull: the
-direction in which a hand force gives the largest moment about the ankle), realised by shoulder
-and elbow offsets through the arm Jacobian at the current lean.
+(``cmd.elbow_offset_rad``, the equivalent elbow rotation) offsets the posture by
+``BodyKinematics.push_offsets``: the hand moved across the ankle→hand line.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
 
 import numpy as np
 
-from balancebot.core.anthropometry import DELEVA, SagittalBody, sagittal_body
 from balancebot.core.physics import GRAVITY_M_S2 as G
 from balancebot.core.profiles import SubjectProfile
-from balancebot.sim.behaviour import BehaviourParams, BodyView, Limits, PersonCommand
+from balancebot.sim.behaviour import BodyView, PersonCommand
+from balancebot.sim.body_kinematics import BodyKinematics, pendulum, trig
 from balancebot.sim.bullet import BulletClient
 from balancebot.sim.bullet import pybullet as pb
-
-ELBOW_STRAIGHT_RAD = 0.05  # the elbow does not extend beyond straight
-ELBOW_STOP_NM_RAD = 500.0  # passive stop stiffness and damping (chosen)
-ELBOW_STOP_NMS_RAD = 5.0
-
-
-@dataclass(frozen=True)
-class AnkleGains:
-    """Ankle controller: intrinsic k_int [N·m/rad], b_int [N·m·s/rad]; neural PD k_p, k_d
-    with delay ``delay_s`` [s]."""
-
-    k_int: float
-    b_int: float
-    k_p: float
-    k_d: float
-    delay_s: float
-
-
-@dataclass(frozen=True)
-class LiteratureSet:
-    """An identified ankle-control fit for a body of inertia J about the ankle, mass m, CoM
-    height h (docs/person.md#ankle-control)."""
-
-    name: str
-    inertia_kgm2: float
-    mass_kg: float
-    com_height_m: float
-    gains: AnkleGains
-
-    def scaled(self, inertia_kgm2: float, mass_kg: float, com_height_m: float) -> AnkleGains:
-        """Gains for another body: stiffnesses ∝ m·g·h (same fraction of the gravity load),
-        dampings ∝ √(J·m·g·h) (same damping ratio), same delay."""
-        k = mass_kg * com_height_m / (self.mass_kg * self.com_height_m)
-        d = math.sqrt(
-            inertia_kgm2
-            * mass_kg
-            * com_height_m
-            / (self.inertia_kgm2 * self.mass_kg * self.com_height_m)
-        )
-        g = self.gains
-        return AnkleGains(g.k_int * k, g.b_int * d, g.k_p * k, g.k_d * d, g.delay_s)
-
-
-ANKLE_SETS: dict[str, LiteratureSet] = {
-    # PMC5664365 Table 1
-    "A": LiteratureSet("A", 66.0, 75.0, 0.83, AnkleGains(40.5, 68.8, 943.9, 313.5, 0.097)),
-    # JNER 2017, 10.1186/s12984-017-0299-x, Table 3
-    "B": LiteratureSet("B", 80.8, 70.1, 0.99, AnkleGains(94.4, 10.9, 908.2, 591.7, 0.104)),
-}
-
-
-@dataclass(frozen=True)
-class ArmParams:
-    """Holding arm: posture and a relaxed grasp's joint impedance.
-
-    Posture (chosen): the elbow a little behind the shoulder, the forearm 6° above horizontal,
-    the hand in front at about 0.68 H (the highest the robot reaches for the tallest subject).
-    Stiffness: tens of N·m/rad for a relaxed arm (Mussa-Ivaldi, Hogan & Bizzi 1985; Gomi & Osu
-    1998); population.py draws it per subject. Damping (chosen) gives the forearm a damping
-    ratio of about 0.5. The elbow stops when straight (ELBOW_STRAIGHT_RAD).
-    """
-
-    shoulder_rad: float = -0.1  # slight extension: the elbow a little behind the shoulder
-    elbow_rad: float = 1.78  # flexion: the hand a little above the elbow
-    shoulder_stiffness_Nm_rad: float = 40.0
-    shoulder_damping_Nms_rad: float = 3.0
-    elbow_stiffness_Nm_rad: float = 12.0
-    elbow_damping_Nms_rad: float = 1.0
-
-
-@dataclass(frozen=True)
-class PersonParams:
-    """A person's balance parameters. Fractions of the voluntary limits are of the ankle→toe
-    (forward) or ankle→heel (backward) distance; see population.py for how they are drawn."""
-
-    ankle: AnkleGains
-    voluntary_fwd_frac: float = 0.60  # widest voluntary oscillation (real recoverable zone)
-    voluntary_bwd_frac: float = 0.50
-    quiet_com_x_m: float = 0.04  # CoM projection in quiet stance, in front of the ankle [m]
-    # ankle stiffness kept in a loss of balance, in m·g·h: intrinsic (undelayed) and reflex
-    loss_intrinsic_frac_mgh: float = 0.40
-    loss_reflex_frac_mgh: float = 0.20
-    arm: ArmParams = field(default_factory=ArmParams)
-    grip_stiffness_N_m: float = 3000.0  # hand–handle spring (chosen: docs/person.md#the-grip)
-    grip_damping_Ns_m: float = 100.0
-    sway_torque_frac_mgh: float = 0.002  # rms ankle torque noise / (m·g·h)
-    sway_corr_s: float = 0.5  # correlation time of that noise [s]
-    behaviour: BehaviourParams = field(default_factory=BehaviourParams)
-
-    def limits(self, subject: SubjectProfile, com_height_m: float = 1.0) -> Limits:
-        """The person's limits in F [m] for this subject's feet (and the CoM height above the
-        ankle of their body, for ω0 and the sway perception threshold)."""
-        heel = -subject.heel_offset_frac * subject.foot_length
-        toe = heel + subject.foot_length
-        return Limits(
-            heel_x_m=heel,
-            toe_x_m=toe,
-            voluntary_bwd_x_m=self.voluntary_bwd_frac * heel,
-            voluntary_fwd_x_m=self.voluntary_fwd_frac * toe,
-            quiet_x_m=self.quiet_com_x_m,
-            com_height_m=com_height_m,
-        )
-
-
-def arm_jacobian(
-    body: SagittalBody, lean: float, shoulder: float, elbow: float
-) -> tuple[float, float, float, float]:
-    """∂(hand x, z)/∂(shoulder, elbow) [m/rad] as (j11, j12, j21, j22): row x then z."""
-    s1, c1 = math.sin(shoulder - lean), math.cos(shoulder - lean)
-    s2, c2 = math.sin(shoulder + elbow - lean), math.cos(shoulder + elbow - lean)
-    l1, l2 = body.upper_arm_length_m, body.forearm_length_m
-    return l1 * c1 + l2 * c2, l2 * c2, l1 * s1 + l2 * s2, l2 * s2
-
-
-def pendulum(body: SagittalBody, arm: ArmParams) -> tuple[float, float, float]:
-    """(J about the ankle [kg·m²], mass above the ankle [kg], its CoM height [m]) with the
-    arm in its posture and the body upright."""
-    m1, m2 = body.upper_arm_mass_kg, body.forearm_mass_kg
-    b1, b2 = arm.shoulder_rad, arm.shoulder_rad + arm.elbow_rad
-    s, l1 = body.shoulder_m, body.upper_arm_length_m
-    pts = [
-        (body.body_mass_kg, 0.0, body.body_com_m, body.body_inertia_kgm2),
-        (m1, body.upper_arm_com_m * math.sin(b1), s - body.upper_arm_com_m * math.cos(b1),
-         body.upper_arm_inertia_kgm2),
-        (m2, l1 * math.sin(b1) + body.forearm_com_m * math.sin(b2),
-         s - l1 * math.cos(b1) - body.forearm_com_m * math.cos(b2), body.forearm_inertia_kgm2),
-    ]  # fmt: skip
-    mass = sum(p[0] for p in pts)
-    inertia = sum(i + m * (x * x + z * z) for m, x, z, i in pts)
-    height = math.hypot(sum(m * x for m, x, _, _ in pts), sum(m * z for m, _, z, _ in pts)) / mass
-    return inertia, mass, height
+from balancebot.sim.person_params import (
+    ELBOW_STOP_NM_RAD,
+    ELBOW_STOP_NMS_RAD,
+    ELBOW_STRAIGHT_RAD,
+    PersonParams,
+)
 
 
 class Person:
@@ -200,32 +69,21 @@ class Person:
         # Bound once: BulletClient builds a new partial on every attribute access.
         self._get_joint_states = client.getJointStates
         self._set_motors = client.setJointMotorControlArray
-        self.body = b = sagittal_body(subject.mass, subject.height, subject.sex)
-        self.limits = params.limits(subject, pendulum(b, params.arm)[2])
-        self._m1, self._m2 = b.upper_arm_mass_kg, b.forearm_mass_kg
-        self._ma = b.mass_above_ankle_kg
-        self.weight_N = self._ma * G
-        foot = DELEVA[subject.sex]["foot"]
-        heel = -subject.heel_offset_frac * subject.foot_length
-        self._foot_x = heel + foot.com_frac * subject.foot_length
-        self._mf = b.feet_mass_kg
+        self.kinematics = kin = BodyKinematics(subject, params.arm)
+        self.body = b = kin.body
+        inertia, mass, height = pendulum(b, params.arm)
+        self.limits = params.limits(subject, height)
+        m_arm = b.upper_arm_mass_kg + b.forearm_mass_kg
+        self.weight_N = b.mass_above_ankle_kg * G
         self._stance = subject.stance_width
-        self.com_y_m = (
-            b.body_mass_kg * b.body_com_y_m - (self._m1 + self._m2) * b.shoulder_y_m
-        ) / (b.mass_kg)
-        self._init_reference_map()
-        # Σ m·x coefficients of sin(lean), sin β1, sin β2 [kg·m] (see _moments)
-        self._k_lean = b.body_mass_kg * b.body_com_m + (self._m1 + self._m2) * b.shoulder_m
-        self._k_upper = self._m1 * b.upper_arm_com_m
-        self._k_upper_fore = self._m2 * b.upper_arm_length_m
-        self._k_fore = self._m2 * b.forearm_com_m
+        self.com_y_m = (b.body_mass_kg * b.body_com_y_m - m_arm * b.shoulder_y_m) / (b.mass_kg)
 
         self.id = client.createMultiBody(
             baseMass=0.0,
             baseCollisionShapeIndex=-1,
             baseVisualShapeIndex=-1,
             basePosition=[0.0, 0.0, b.ankle_height_m],
-            linkMasses=[b.body_mass_kg, self._m1, self._m2],
+            linkMasses=[b.body_mass_kg, b.upper_arm_mass_kg, b.forearm_mass_kg],
             linkCollisionShapeIndices=[-1, -1, -1],
             linkVisualShapeIndices=[-1, -1, -1],
             linkPositions=[
@@ -245,12 +103,12 @@ class Person:
             linkJointAxis=[[0, 1, 0], [0, -1, 0], [0, -1, 0]],
         )
         inertias = (b.body_inertia_kgm2, b.upper_arm_inertia_kgm2, b.forearm_inertia_kgm2)
-        for link, inertia in enumerate(inertias):
+        for link, link_inertia in enumerate(inertias):
             # Only the pitch axis is free; the other diagonal entries do not affect the motion.
             client.changeDynamics(
                 self.id,
                 link,
-                localInertiaDiagonal=[inertia] * 3,
+                localInertiaDiagonal=[link_inertia] * 3,
                 linearDamping=0.0,
                 angularDamping=0.0,
                 jointDamping=0.0,
@@ -266,7 +124,7 @@ class Person:
             client.resetJointState(self.id, j, q, 0.0)
         self.q = [lean0, a.shoulder_rad, a.elbow_rad]
         self.qd = [0.0, 0.0, 0.0]
-        self._trig = self._arm_points(self.q)
+        self._trig = trig(self.q)
         self._ref_cmd: PersonCommand | None = None
         self._ref = (0.0, 0.0, 0.0)
 
@@ -277,7 +135,6 @@ class Person:
         self._rng = rng
         self._white = self._rng.standard_normal(4096).tolist()
         self._white_i = 0
-        inertia, mass, height = pendulum(b, a)
         self._inertia = inertia
         self.mgh_Nm = mass * G * height
         self._loss_key = math.nan
@@ -294,79 +151,19 @@ class Person:
 
     # -- geometry ----------------------------------------------------------------------------
 
-    def _init_reference_map(self) -> None:
-        """M·x_com(θ) = P sin θ + Q cos θ + m_f x_f with the arm in its posture (exact)."""
-        b, a = self.body, self.params.arm
-        b1, b2 = a.shoulder_rad, a.shoulder_rad + a.elbow_rad
-        m1, m2, s, l1 = self._m1, self._m2, b.shoulder_m, b.upper_arm_length_m
-        c1, c2 = b.upper_arm_com_m, b.forearm_com_m
-        p = b.body_mass_kg * b.body_com_m + (m1 + m2) * s
-        p -= m1 * c1 * math.cos(b1) + m2 * (l1 * math.cos(b1) + c2 * math.cos(b2))
-        q = m1 * c1 * math.sin(b1) + m2 * (l1 * math.sin(b1) + c2 * math.sin(b2))
-        self._ref_r, self._ref_gamma = math.hypot(p, q), math.atan2(q, p)
-
     def lean_reference(self, com_x_m: float, com_vel_m_s: float) -> tuple[float, float]:
         """Lean angle and rate [rad, rad/s] that put the CoM projection at ``com_x_m`` moving at
         ``com_vel_m_s`` (arm in its posture)."""
-        b = self.body
-        s = (b.mass_kg * com_x_m - self._mf * self._foot_x) / self._ref_r
-        angle = math.asin(max(-1.0, min(1.0, s))) - self._ref_gamma
-        rate = b.mass_kg * com_vel_m_s / (self._ref_r * math.cos(angle + self._ref_gamma))
-        return angle, rate
-
-    def _arm_points(self, q: list[float]) -> tuple[float, ...]:
-        """sin/cos of the lean, β1, β2."""
-        lean, sh, el = q
-        b1, b2 = sh - lean, sh + el - lean
-        return (
-            math.sin(lean),
-            math.cos(lean),
-            math.sin(b1),
-            math.cos(b1),
-            math.sin(b2),
-            math.cos(b2),
-        )
-
-    def _moments(self, st: float, s1: float, s2: float) -> tuple[float, float, float]:
-        """Σ m·x above the ankle [kg·m], and the arm's gravity moments Σ m·x about the shoulder
-        and the elbow (the x of each CoM relative to the joint), from the sines of the lean, β1
-        and β2."""
-        elbow = self._k_fore * s2
-        shoulder = self._k_upper * s1 + self._k_upper_fore * s1 + elbow
-        return self._k_lean * st + shoulder, shoulder, elbow
+        return self.kinematics.lean_reference(com_x_m, com_vel_m_s)
 
     def hand_W(self) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
         """Grip point position [m] and velocity [m/s] in W."""
-        b = self.body
-        st, ct, s1, c1, s2, c2 = self._trig
-        ld, sd, ed = self.qd
-        d1, d2 = sd - ld, sd + ed - ld
-        s, l1, l2 = b.shoulder_m, b.upper_arm_length_m, b.forearm_length_m
-        x = s * st + l1 * s1 + l2 * s2
-        z = b.ankle_height_m + s * ct - l1 * c1 - l2 * c2
-        vx = s * ct * ld + l1 * c1 * d1 + l2 * c2 * d2
-        vz = -s * st * ld + l1 * s1 * d1 + l2 * s2 * d2
-        return (x, -b.shoulder_y_m, z), (vx, 0.0, vz)
+        return self.kinematics.hand_W(self._trig, self.qd)
 
     def com_xz(self) -> tuple[float, float, float, float]:
         """Whole-body CoM (feet included, foot CoM at half the ankle height) in W: x, z [m],
         ẋ, ż [m/s]."""
-        b = self.body
-        st, ct, s1, c1, s2, c2 = self._trig
-        ld, sd, ed = self.qd
-        d1, d2 = sd - ld, sd + ed - ld
-        mb, m1, m2 = b.body_mass_kg * b.body_com_m, self._m1, self._m2
-        s, l1, k1, k2 = b.shoulder_m, b.upper_arm_length_m, b.upper_arm_com_m, b.forearm_com_m
-        mx, _, _ = self._moments(st, s1, s2)
-        mz = mb * ct + m1 * (s * ct - k1 * c1) + m2 * (s * ct - l1 * c1 - k2 * c2)
-        vx = mb * ct * ld + m1 * (s * ct * ld + k1 * c1 * d1)
-        vx += m2 * (s * ct * ld + l1 * c1 * d1 + k2 * c2 * d2)
-        vz = -mb * st * ld + m1 * (-s * st * ld + k1 * s1 * d1)
-        vz += m2 * (-s * st * ld + l1 * s1 * d1 + k2 * s2 * d2)
-        m = b.mass_kg
-        x = (mx + self._mf * self._foot_x) / m
-        z = b.ankle_height_m + (mz - 0.5 * self._mf * b.ankle_height_m) / m
-        return x, z, vx / m, vz / m
+        return self.kinematics.com_xz(self._trig, self.qd)
 
     def com_W(self) -> np.ndarray:
         """Whole-body CoM in W [m]."""
@@ -404,23 +201,19 @@ class Person:
         statically: ``m_a·g·x_a + M_hand − x_p·F_z = 0`` about the ankle, then with the feet."""
         load = max(self.weight_N - self._hand_force[2], 0.0)
         x_above = (cop_x_m * load - self.hand_moment_Nm()) / self.weight_N
-        return (self._ma * x_above + self._mf * self._foot_x) / self.body.mass_kg
+        b = self.body
+        feet = b.feet_mass_kg * self.kinematics.feet_com_x_m
+        return (b.mass_above_ankle_kg * x_above + feet) / b.mass_kg
 
     def view(self, t: float) -> BodyView:
         x, _, vx, _ = self.com_xz()
         lim = self.limits
-        return BodyView(
-            t, x, vx, self.cop_x_m, self.support_x_m(lim.heel_x_m), self.support_x_m(lim.toe_x_m)
-        )
+        bwd, fwd = self.support_x_m(lim.heel_x_m), self.support_x_m(lim.toe_x_m)
+        return BodyView(t, x, vx, self.cop_x_m, bwd, fwd)
 
     def hand_stiffness_W(self) -> np.ndarray:
         """Arm stiffness at the hand in the sagittal plane, ``J⁻ᵀ K_q J⁻¹`` [N/m] (x, z)."""
-        lean, sh, el = self.q
-        j = np.array(arm_jacobian(self.body, lean, sh, el)).reshape(2, 2)
-        a = self.params.arm
-        k_q = np.diag([a.shoulder_stiffness_Nm_rad, a.elbow_stiffness_Nm_rad])
-        j_inv = np.linalg.inv(j)
-        return j_inv.T @ k_q @ j_inv
+        return self.kinematics.hand_stiffness_W(self.q)
 
     # -- control -----------------------------------------------------------------------------
 
@@ -429,13 +222,13 @@ class Person:
         lean, shoulder, elbow = self._get_joint_states(self.id, self._joints)
         self.q = [lean[0], shoulder[0], elbow[0]]
         self.qd = [lean[1], shoulder[1], elbow[1]]
-        self._trig = self._arm_points(self.q)
+        self._trig = trig(self.q)
 
     def _reference(self, cmd: PersonCommand) -> tuple[float, float, float]:
         """Lean reference angle, rate, acceleration for ``cmd`` (cached: one per tick)."""
         if cmd is not self._ref_cmd:
             ref, rate = self.lean_reference(cmd.com_x_ref_m, cmd.com_vel_ref_m_s)
-            scale = self.body.mass_kg / (self._ref_r * math.cos(ref + self._ref_gamma))
+            scale = self.kinematics.lean_per_com_rad_m(ref)
             self._ref_cmd, self._ref = cmd, (ref, rate, cmd.com_acc_ref_m_s2 * scale)
         return self._ref
 
@@ -449,26 +242,6 @@ class Person:
         self._sway = self._sway_a * self._sway + self._sway_b * w
         return self._sway
 
-    def _push_offsets(self, lean: float, push_rad: float) -> tuple[float, float]:
-        """Shoulder and elbow reference offsets [rad] of a push (``push_rad`` < 0) or pull (> 0).
-
-        The hand point of the posture moves ``−push_rad·l2`` [m] along u ⟂ (ankle → hand),
-        u = (z_h, −x_h)/‖·‖ (forward-down): the least hand force for a given moment about the
-        ankle. Δq = J⁻¹·Δx with J = ∂hand/∂(shoulder, elbow) at the posture and lean ``lean``.
-        """
-        if push_rad == 0.0:
-            return 0.0, 0.0
-        b, a = self.body, self.params.arm
-        s, l1, l2 = b.shoulder_m, b.upper_arm_length_m, b.forearm_length_m
-        b1, b2 = a.shoulder_rad - lean, a.shoulder_rad + a.elbow_rad - lean
-        x_h = s * math.sin(lean) + l1 * math.sin(b1) + l2 * math.sin(b2)  # from the ankle axis
-        z_h = s * math.cos(lean) - l1 * math.cos(b1) - l2 * math.cos(b2)
-        d = -push_rad * l2 / math.hypot(x_h, z_h)
-        move_x, move_z = d * z_h, -d * x_h
-        j11, j12, j21, j22 = arm_jacobian(b, lean, a.shoulder_rad, a.elbow_rad)
-        det = j11 * j22 - j12 * j21
-        return (j22 * move_x - j12 * move_z) / det, (j11 * move_z - j21 * move_x) / det
-
     def _loss_references(self, onset_x_m: float) -> tuple[float, float]:
         """Onset and quiet-stance lean [rad] of a loss that began at ``onset_x_m`` (cached)."""
         if onset_x_m != self._loss_key:
@@ -477,14 +250,9 @@ class Person:
             self._loss_key, self._loss_ref = onset_x_m, (onset, quiet)
         return self._loss_ref
 
-    def _holding_torque(self, lean: float, sh: float, el: float) -> float:
-        """Ankle torque [N·m] that holds the body still at ``lean`` (arm at sh, el)."""
-        ff, _, _ = self._moments(math.sin(lean), math.sin(sh - lean), math.sin(sh + el - lean))
-        return -G * ff
-
     def _ankle_torque(self, cmd: PersonCommand) -> float:
         """Own control, or the loss of balance (module docstring), before the foot bound."""
-        g = self.params.ankle
+        g, hold_at = self.params.ankle, self.kinematics.holding_torque_Nm
         lean, sh, el = self.q
         ld = self.qd[0]
         loss = cmd.onset_x_m == cmd.onset_x_m  # finite: the drive is withdrawn
@@ -499,8 +267,8 @@ class Person:
         self._err_i = (self._err_i + 1) % self._delay_n
         if loss:
             p, w = self.params, cmd.fall_depth
-            hold = (1.0 - w) * self._holding_torque(onset, sh, el)
-            hold += w * self._holding_torque(quiet, sh, el)
+            hold = (1.0 - w) * hold_at(onset, sh, el)
+            hold += w * hold_at(quiet, sh, el)
             reflex = p.loss_reflex_frac_mgh * self.mgh_Nm / g.k_p
             return (
                 hold
@@ -510,7 +278,7 @@ class Person:
             )
         return (
             self._inertia * ref_acc
-            + self._holding_torque(ref, sh, el)
+            + hold_at(ref, sh, el)
             - g.k_int * e
             - g.b_int * ed_err
             - g.k_p * e_del
@@ -536,8 +304,8 @@ class Person:
         self.cop_x_m = -tau / load if load > 0.0 else 0.0
 
         st, _, s1, _, s2, _ = self._trig
-        _, m_sh, m_el = self._moments(st, s1, s2)
-        d_sh, d_el = self._push_offsets(lean, cmd.elbow_offset_rad)
+        _, m_sh, m_el = self.kinematics.moments(st, s1, s2)
+        d_sh, d_el = self.kinematics.push_offsets(lean, cmd.elbow_offset_rad)
         tau_sh = G * m_sh + a.shoulder_stiffness_Nm_rad * (a.shoulder_rad + d_sh - sh)
         tau_sh -= a.shoulder_damping_Nms_rad * sd
         tau_el = G * m_el + a.elbow_stiffness_Nm_rad * (a.elbow_rad + d_el - el)

@@ -43,7 +43,8 @@ from balancebot.robot.model import (
 from balancebot.sim.behaviour import Behaviour, PersonCommand
 from balancebot.sim.bullet import BulletClient, c_output_silenced
 from balancebot.sim.bullet import pybullet as pb
-from balancebot.sim.person import Person, PersonParams
+from balancebot.sim.person import Person
+from balancebot.sim.person_params import PersonParams
 
 PHYSICS_DT_S = 0.001  # 1 kHz physics
 FT_NOISE_BLOCK = 1024  # F/T noise samples drawn at once

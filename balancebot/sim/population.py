@@ -22,7 +22,8 @@ import numpy as np
 from balancebot.core.anthropometry import Sex, foot_size, sagittal_body
 from balancebot.core.profiles import SubjectProfile
 from balancebot.sim.behaviour import BehaviourParams
-from balancebot.sim.person import ANKLE_SETS, ArmParams, PersonParams, pendulum
+from balancebot.sim.body_kinematics import pendulum
+from balancebot.sim.person_params import ANKLE_SETS, ArmParams, PersonParams
 
 Normal = tuple[float, float]  # (mean, SD)
 
