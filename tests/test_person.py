@@ -234,11 +234,13 @@ def test_calibration_oscillates_to_the_voluntary_limits_without_stepping() -> No
 
 
 def _loss_torque(p: Person, onset_x: float, w: float) -> float:
-    """The ankle torque of a loss that began at ``onset_x``, at the onset posture, at rest."""
+    """The ankle torque of a loss that began at ``onset_x``, at the onset posture, at rest: no
+    error now, and none delayed (a person who has not moved yet)."""
     lean, _ = p.lean_reference(onset_x, 0.0)
-    p.q, p.qd = [lean, p.params.arm.shoulder_rad, p.params.arm.elbow_rad], [0.0, 0.0, 0.0]
-    p._err = [(0.0, 0.0)] * len(p._err)
-    return p._ankle_torque(PersonCommand(onset_x, onset_x_m=onset_x, fall_depth=w))
+    for j, q in enumerate((lean, p.params.arm.shoulder_rad, p.params.arm.elbow_rad)):
+        p.client.resetJointState(p.id, j, q, 0.0)
+    p.read()
+    return p.ankle_torque(PersonCommand(onset_x, onset_x_m=onset_x, fall_depth=w))
 
 
 def test_the_withdrawn_drive_is_the_same_forward_and_backward() -> None:
@@ -310,10 +312,9 @@ def test_the_support_bounds_are_the_moment_balance_with_the_hand() -> None:
     sim = Alone(vs)
     p, c = sim.person, sim.client
     force = (-40.0, 0.0, 15.0)  # the handle pushes the hand back and up
-    p._hand_force = force
     for edge in (p.limits.toe_x_m, p.limits.heel_x_m):
         for _ in range(20):  # the hand moves with the lean: iterate to the fixed point
-            x = p.support_x_m(edge)
+            x = p.support_x_m(edge, force)
             lean, _ = p.lean_reference(x, 0.0)
             c.resetJointState(p.id, 0, lean, 0.0)
             p.read()
@@ -325,8 +326,8 @@ def test_the_support_bounds_are_the_moment_balance_with_the_hand() -> None:
         hand_moment = (hand[2] - p.body.ankle_height_m) * force[0] - hand[0] * force[2]
         foot = -edge * (p.weight_N - force[2])  # ankle torque of a CoP at the edge
         assert gravity + hand_moment + foot == pytest.approx(0.0, abs=1e-6 * p.mgh_Nm)
-    p._hand_force = (0.0, 0.0, 0.0)  # without the hand the feet hold less forward
-    assert p.support_x_m(p.limits.toe_x_m) < p.limits.toe_x_m
+    # without the hand the feet hold less forward
+    assert p.support_x_m(p.limits.toe_x_m, (0.0, 0.0, 0.0)) < p.limits.toe_x_m
 
 
 def test_the_step_rule_is_the_xcom_against_the_support() -> None:

@@ -145,7 +145,7 @@ class Person:
             math.sqrt(1.0 - self._sway_a**2) * params.sway_torque_frac_mgh * mass * G * height
         )
         self._sway = 0.0
-        self.ankle_torque_Nm = 0.0
+        self.ankle_torque_Nm = 0.0  # as applied: ankle_torque(cmd) + noise, foot-bounded
         self.cop_x_m = 0.0
         self.cop_bound_active = False
 
@@ -189,26 +189,30 @@ class Person:
     def elbow_rad(self) -> float:
         return self.q[2]
 
-    def hand_moment_Nm(self) -> float:
-        """Moment about the ankle axis (+y, > 0 turns the body forward) [N·m] of the last hand
-        force: ``M = r_z F_x − r_x F_z``, r = ankle → hand."""
+    def hand_moment_Nm(self, hand_force_W: tuple[float, float, float]) -> float:
+        """Moment about the ankle axis (+y, > 0 turns the body forward) [N·m] of the force
+        ``hand_force_W`` [N] on the hand where it is: ``M = r_z F_x − r_x F_z``, r = ankle →
+        hand."""
         (x, _, z), _ = self.hand_W()
-        fx, _, fz = self._hand_force
+        fx, _, fz = hand_force_W
         return (z - self.body.ankle_height_m) * fx - x * fz
 
-    def support_x_m(self, cop_x_m: float) -> float:
-        """CoM projection [m] that the true CoP at ``cop_x_m`` and the present hand force hold
-        statically: ``m_a·g·x_a + M_hand − x_p·F_z = 0`` about the ankle, then with the feet."""
-        load = max(self.weight_N - self._hand_force[2], 0.0)
-        x_above = (cop_x_m * load - self.hand_moment_Nm()) / self.weight_N
+    def support_x_m(self, cop_x_m: float, hand_force_W: tuple[float, float, float]) -> float:
+        """CoM projection in F [m] that the true CoP at ``cop_x_m`` and the hand force
+        ``hand_force_W`` [N] hold statically: ``m_a·g·x_a + M_hand − x_p·F_z = 0`` about the
+        ankle (F_z = m_a·g − the hand's upward force), then with the feet:
+        ``x = (m_a·x_a + m_f·x_f) / M``."""
+        load = max(self.weight_N - hand_force_W[2], 0.0)
+        x_above = (cop_x_m * load - self.hand_moment_Nm(hand_force_W)) / self.weight_N
         b = self.body
         feet = b.feet_mass_kg * self.kinematics.feet_com_x_m
         return (b.mass_above_ankle_kg * x_above + feet) / b.mass_kg
 
     def view(self, t: float) -> BodyView:
+        """What the person feels at ``t`` [s], with the feet's support under the last hand force."""
         x, _, vx, _ = self.com_xz()
-        lim = self.limits
-        bwd, fwd = self.support_x_m(lim.heel_x_m), self.support_x_m(lim.toe_x_m)
+        lim, f = self.limits, self._hand_force
+        bwd, fwd = self.support_x_m(lim.heel_x_m, f), self.support_x_m(lim.toe_x_m, f)
         return BodyView(t, x, vx, self.cop_x_m, bwd, fwd)
 
     def hand_stiffness_W(self) -> np.ndarray:
@@ -250,8 +254,10 @@ class Person:
             self._loss_key, self._loss_ref = onset_x_m, (onset, quiet)
         return self._loss_ref
 
-    def _ankle_torque(self, cmd: PersonCommand) -> float:
-        """Own control, or the loss of balance (module docstring), before the foot bound."""
+    def ankle_torque(self, cmd: PersonCommand) -> float:
+        """Ankle torque on the body about +y [N·m] for ``cmd`` at the present joint state: own
+        control, or the loss of balance (module docstring), before the sway noise and the foot
+        bound. One physics step of the neural delay: ``control`` calls it once per step."""
         g, hold_at = self.params.ankle, self.kinematics.holding_torque_Nm
         lean, sh, el = self.q
         ld = self.qd[0]
@@ -291,7 +297,7 @@ class Person:
         lean, sh, el = self.q
         _, sd, ed = self.qd
         self._hand_force = hand_force_W
-        tau = self._ankle_torque(cmd) + self._sway_noise()
+        tau = self.ankle_torque(cmd) + self._sway_noise()
         load = self.weight_N - hand_force_W[2]
         if cmd.feet_bound:
             support = 0.0 if load < 0.0 else load
