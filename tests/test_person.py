@@ -384,7 +384,7 @@ def _feed(b: Behaviour, xs: list[tuple[float, float, float]]) -> list[PersonComm
 def _to_arrest(direction: int = 1) -> tuple[Behaviour, float]:
     b = Behaviour(LIM, QUICK)
     b.start_trial(direction, 0.0)
-    onset = b._trial.onset_x_m
+    onset = b.trial.onset_x_m
     _feed(b, [(0.002, 0.04, 0.0), (0.004, onset - direction * 0.001, direction * 0.03)])
     assert b.state == "lean"
     (cmd,) = _feed(b, [(0.006, onset + direction * 0.001, direction * 0.03)])
@@ -399,14 +399,14 @@ def _to_arrest(direction: int = 1) -> tuple[Behaviour, float]:
 def test_the_onset_is_past_the_own_limit_never_the_dz() -> None:
     b = Behaviour(LIM, QUICK)
     b.start_trial(+1, 0.0)
-    assert b._trial.onset_x_m == pytest.approx(0.12 + 0.05 * (0.12 - 0.04))
+    assert b.trial.onset_x_m == pytest.approx(0.12 + 0.05 * (0.12 - 0.04))
     b.start_trial(-1, 0.0)
-    assert b._trial.onset_x_m == pytest.approx(-0.03 - 0.05 * (0.04 + 0.03))
+    assert b.trial.onset_x_m == pytest.approx(-0.03 - 0.05 * (0.04 + 0.03))
     varied = Behaviour(LIM, BehaviourParams(), np.random.default_rng(3))
     onsets = []
     for _ in range(50):
         varied.start_trial(+1, 0.0)
-        onsets.append(varied._trial.onset_x_m)
+        onsets.append(varied.trial.onset_x_m)
     assert min(onsets) >= 0.12 and np.std(onsets) > 0.002  # trial-to-trial variability
 
 
@@ -449,7 +449,7 @@ def test_decision_times_vary_between_trials_around_the_persons_own() -> None:
     draws = []
     for _ in range(400):
         b.start_trial(1, 0.0)
-        draws.append(b._trial.decision_s)
+        draws.append(b.trial.decision_s)
     assert np.mean(draws) == pytest.approx(2.0, rel=0.05)
     assert np.std(draws) / np.mean(draws) == pytest.approx(0.25, rel=0.15)
 

@@ -122,6 +122,16 @@ def must_step(view: BodyView, omega0_rad_s: float) -> bool:
     return not view.support_bwd_x_m <= xcom <= view.support_fwd_x_m
 
 
+class TrialDraw(NamedTuple):
+    """What an attempt drew at its start: its direction (+1 FWD, −1 BWD), the CoM projection in
+    F where the loss of balance begins [m], and the decision time [s] held, not returned,
+    before pushing."""
+
+    direction: int
+    onset_x_m: float
+    decision_s: float
+
+
 @dataclass
 class _Trial:
     direction: int
@@ -157,6 +167,12 @@ class Behaviour:
 
     def __post_init__(self) -> None:
         self._x_ref = self._x_smooth = self.limits.quiet_x_m
+
+    @property
+    def trial(self) -> TrialDraw | None:
+        """The present trial's draws (``start_trial``); None before one or in calibration."""
+        tr = self._trial
+        return None if tr is None else TrialDraw(tr.direction, tr.onset_x_m, tr.decision_s)
 
     def start_calibration(self, t: float) -> None:
         """Widest voluntary oscillations forward and backward, from quiet stance, then idle."""
