@@ -19,7 +19,9 @@ from balancebot.sim.behaviour import (
     PersonCommand,
     must_step,
 )
-from balancebot.sim.person import ArmParams, Person, PersonParams, arm_jacobian, pendulum
+from balancebot.sim.body_kinematics import arm_jacobian, pendulum
+from balancebot.sim.person import Person
+from balancebot.sim.person_params import ArmParams, PersonParams
 from balancebot.sim.population import VirtualSubject, draw_population
 
 DT = 0.001
@@ -144,10 +146,11 @@ def test_analytic_kinematics_match_pybullet() -> None:
     states = [c.getLinkState(p.id, k, computeLinkVelocity=1) for k in range(3)]
     com_above = sum(m * np.array(s[0]) for m, s in zip(masses, states, strict=True)) / sum(masses)
     x, _, vx, _ = p.com_xz()
-    x_above = (x * p.body.mass_kg - p._mf * p._foot_x) / p._ma
+    b = p.body
+    x_above = (x * b.mass_kg - b.feet_mass_kg * p.kinematics.feet_com_x_m) / b.mass_above_ankle_kg
     assert x_above == pytest.approx(com_above[0], abs=1e-6)
     vel_above = sum(m * np.array(s[6]) for m, s in zip(masses, states, strict=True)) / sum(masses)
-    assert vx * p.body.mass_kg / p._ma == pytest.approx(vel_above[0], abs=1e-6)
+    assert vx * b.mass_kg / b.mass_above_ankle_kg == pytest.approx(vel_above[0], abs=1e-6)
     assert c.getDynamicsInfo(p.id, 0)[2][1] == pytest.approx(p.body.body_inertia_kgm2)
 
 
@@ -231,11 +234,13 @@ def test_calibration_oscillates_to_the_voluntary_limits_without_stepping() -> No
 
 
 def _loss_torque(p: Person, onset_x: float, w: float) -> float:
-    """The ankle torque of a loss that began at ``onset_x``, at the onset posture, at rest."""
+    """The ankle torque of a loss that began at ``onset_x``, at the onset posture, at rest: no
+    error now, and none delayed (a person who has not moved yet)."""
     lean, _ = p.lean_reference(onset_x, 0.0)
-    p.q, p.qd = [lean, p.params.arm.shoulder_rad, p.params.arm.elbow_rad], [0.0, 0.0, 0.0]
-    p._err = [(0.0, 0.0)] * len(p._err)
-    return p._ankle_torque(PersonCommand(onset_x, onset_x_m=onset_x, fall_depth=w))
+    for j, q in enumerate((lean, p.params.arm.shoulder_rad, p.params.arm.elbow_rad)):
+        p.client.resetJointState(p.id, j, q, 0.0)
+    p.read()
+    return p.ankle_torque(PersonCommand(onset_x, onset_x_m=onset_x, fall_depth=w))
 
 
 def test_the_withdrawn_drive_is_the_same_forward_and_backward() -> None:
@@ -243,14 +248,14 @@ def test_the_withdrawn_drive_is_the_same_forward_and_backward() -> None:
     form, Δx = the lean of the above-ankle CoM from quiet stance), whatever the direction —
     not a fraction of the distance from the ankle."""
     sim = Alone(COHORT[4])
-    p = sim.person
+    p, arm = sim.person, sim.person.params.arm
     q, w, d = p.limits.quiet_x_m, 0.3, 0.06
     for sign in (1, -1):
         onset = q + sign * d
         lean, _ = p.lean_reference(onset, 0.0)
-        hold = p._holding_torque(lean, p.params.arm.shoulder_rad, p.params.arm.elbow_rad)
+        hold = p.kinematics.holding_torque_Nm(lean, arm.shoulder_rad, arm.elbow_rad)
         deficit = sign * (_loss_torque(p, onset, w) - hold)  # > 0: less restoring torque
-        closed = w * p.weight_N * d * p.body.mass_kg / p._ma  # above-ankle CoM moves m/m_a·d
+        closed = w * p.weight_N * d * p.body.mass_kg / p.body.mass_above_ankle_kg  # x_a: m/m_a·d
         assert deficit == pytest.approx(closed, rel=0.03)
 
 
@@ -293,7 +298,8 @@ def test_the_held_person_rests_where_the_moments_about_the_ankle_balance() -> No
     e = p.q[0] - lean0
     sh, el = p.q[1], p.q[2]
     quiet, _ = p.lean_reference(p.limits.quiet_x_m, 0.0)
-    closed = 0.7 * p._holding_torque(lean0, sh, el) + 0.3 * p._holding_torque(quiet, sh, el)
+    hold = p.kinematics.holding_torque_Nm
+    closed = 0.7 * hold(lean0, sh, el) + 0.3 * hold(quiet, sh, el)
     closed -= (person.loss_intrinsic_frac_mgh + person.loss_reflex_frac_mgh) * p.mgh_Nm * e
     assert p.ankle_torque_Nm == pytest.approx(closed, rel=1e-3)
     assert p.com_xz()[0] > onset + 0.005  # the deficit carried the person past the onset
@@ -306,10 +312,9 @@ def test_the_support_bounds_are_the_moment_balance_with_the_hand() -> None:
     sim = Alone(vs)
     p, c = sim.person, sim.client
     force = (-40.0, 0.0, 15.0)  # the handle pushes the hand back and up
-    p._hand_force = force
     for edge in (p.limits.toe_x_m, p.limits.heel_x_m):
         for _ in range(20):  # the hand moves with the lean: iterate to the fixed point
-            x = p.support_x_m(edge)
+            x = p.support_x_m(edge, force)
             lean, _ = p.lean_reference(x, 0.0)
             c.resetJointState(p.id, 0, lean, 0.0)
             p.read()
@@ -321,8 +326,8 @@ def test_the_support_bounds_are_the_moment_balance_with_the_hand() -> None:
         hand_moment = (hand[2] - p.body.ankle_height_m) * force[0] - hand[0] * force[2]
         foot = -edge * (p.weight_N - force[2])  # ankle torque of a CoP at the edge
         assert gravity + hand_moment + foot == pytest.approx(0.0, abs=1e-6 * p.mgh_Nm)
-    p._hand_force = (0.0, 0.0, 0.0)  # without the hand the feet hold less forward
-    assert p.support_x_m(p.limits.toe_x_m) < p.limits.toe_x_m
+    # without the hand the feet hold less forward
+    assert p.support_x_m(p.limits.toe_x_m, (0.0, 0.0, 0.0)) < p.limits.toe_x_m
 
 
 def test_the_step_rule_is_the_xcom_against_the_support() -> None:
@@ -379,7 +384,7 @@ def _feed(b: Behaviour, xs: list[tuple[float, float, float]]) -> list[PersonComm
 def _to_arrest(direction: int = 1) -> tuple[Behaviour, float]:
     b = Behaviour(LIM, QUICK)
     b.start_trial(direction, 0.0)
-    onset = b._trial.onset_x_m
+    onset = b.trial.onset_x_m
     _feed(b, [(0.002, 0.04, 0.0), (0.004, onset - direction * 0.001, direction * 0.03)])
     assert b.state == "lean"
     (cmd,) = _feed(b, [(0.006, onset + direction * 0.001, direction * 0.03)])
@@ -394,14 +399,14 @@ def _to_arrest(direction: int = 1) -> tuple[Behaviour, float]:
 def test_the_onset_is_past_the_own_limit_never_the_dz() -> None:
     b = Behaviour(LIM, QUICK)
     b.start_trial(+1, 0.0)
-    assert b._trial.onset_x_m == pytest.approx(0.12 + 0.05 * (0.12 - 0.04))
+    assert b.trial.onset_x_m == pytest.approx(0.12 + 0.05 * (0.12 - 0.04))
     b.start_trial(-1, 0.0)
-    assert b._trial.onset_x_m == pytest.approx(-0.03 - 0.05 * (0.04 + 0.03))
+    assert b.trial.onset_x_m == pytest.approx(-0.03 - 0.05 * (0.04 + 0.03))
     varied = Behaviour(LIM, BehaviourParams(), np.random.default_rng(3))
     onsets = []
     for _ in range(50):
         varied.start_trial(+1, 0.0)
-        onsets.append(varied._trial.onset_x_m)
+        onsets.append(varied.trial.onset_x_m)
     assert min(onsets) >= 0.12 and np.std(onsets) > 0.002  # trial-to-trial variability
 
 
@@ -444,7 +449,7 @@ def test_decision_times_vary_between_trials_around_the_persons_own() -> None:
     draws = []
     for _ in range(400):
         b.start_trial(1, 0.0)
-        draws.append(b._trial.decision_s)
+        draws.append(b.trial.decision_s)
     assert np.mean(draws) == pytest.approx(2.0, rel=0.05)
     assert np.std(draws) / np.mean(draws) == pytest.approx(0.25, rel=0.15)
 
@@ -465,7 +470,7 @@ def test_a_push_moves_the_hand_across_the_ankle_to_hand_line(lean: float) -> Non
 
     hand, ankle = hand_and_ankle(0.0, 0.0)
     for e in (-0.01, 0.01):
-        moved, _ = hand_and_ankle(*p._push_offsets(lean, e))
+        moved, _ = hand_and_ankle(*p.kinematics.push_offsets(lean, e))
         step = moved - hand
         assert np.linalg.norm(step) == pytest.approx(abs(e) * p.body.forearm_length_m, rel=0.02)
         assert abs(step @ (hand - ankle)) < 0.02 * np.linalg.norm(step) * np.linalg.norm(

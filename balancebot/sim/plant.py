@@ -44,7 +44,8 @@ from balancebot.robot.postures import arm_q_for_height
 from balancebot.sim.behaviour import Behaviour, PersonCommand
 from balancebot.sim.bullet import BulletClient, c_output_silenced
 from balancebot.sim.bullet import pybullet as pb
-from balancebot.sim.person import Person, PersonParams
+from balancebot.sim.person import Person
+from balancebot.sim.person_params import PersonParams
 from balancebot.sim.plant_roles import PlantClock, PlantMocap, PlantRobot, PlantWrench
 
 PHYSICS_DT_S = 0.002  # 500 Hz physics: one step per control tick of the default profile
