@@ -11,6 +11,7 @@ import pytest
 
 from balancebot.core.profiles import load_robot
 from balancebot.robot import model as rm
+from balancebot.robot.urdf import build_urdf
 
 # Independent statement of the UR16e standard DH rows (docs/protocols.md#ur16e-model).
 DH_A = (0.0, -0.4784, -0.36, 0.0, 0.0, 0.0)
@@ -75,11 +76,11 @@ def placo_fk(robot: placo.RobotWrapper, q: np.ndarray, frame: str) -> np.ndarray
 
 
 def test_committed_urdf_is_the_generated_one():
-    assert rm.URDF_PATH.read_text(encoding="utf-8") == rm.build_urdf()
+    assert rm.URDF_PATH.read_text(encoding="utf-8") == build_urdf()
 
 
 def test_joints_limits_and_masses():
-    root = ET.fromstring(rm.build_urdf())
+    root = ET.fromstring(build_urdf())
     movable = [j for j in root.iter("joint") if j.get("type") != "fixed"]
     assert tuple(j.get("name") for j in movable) == rm.JOINT_NAMES
     assert [j.get("type") for j in movable[:3]] == ["prismatic", "prismatic", "revolute"]
