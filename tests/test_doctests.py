@@ -17,7 +17,8 @@ MODULES = (
     "balancebot.core.feet",
     "balancebot.balance.registration",
     "balancebot.control.admittance",
-    "balancebot.control.strategies",
+    "balancebot.control.setpoints",
+    "balancebot.control.dz_edges",
     "balancebot.control.wrench",
 )
 

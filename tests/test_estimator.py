@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from balancebot.balance.estimator import EDGE_SWITCH_M, BalanceEstimator
-from balancebot.control.strategies import inward_normal
+from balancebot.control.dz_edges import inward_normal
 from balancebot.core.errors import UsageError
 from balancebot.core.feet import T_W_F, nominal_support_F, support_polygon_W
 from balancebot.core.geometry import ConvexPolygon, is_convex_ccw, signed_distance

@@ -7,15 +7,9 @@ import pinocchio
 import pytest
 
 from balancebot.control.admittance import Admittance
-from balancebot.control.strategies import (
-    STRATEGIES,
-    StiffnessRamp,
-    hold_setpoint,
-    inward_normal,
-    make_strategy,
-    mirror_cop,
-    principal_frame,
-)
+from balancebot.control.dz_edges import inward_normal, mirror_cop
+from balancebot.control.setpoints import StiffnessRamp, hold_setpoint, principal_frame
+from balancebot.control.strategies import STRATEGIES, make_strategy
 from balancebot.core.errors import UsageError
 from balancebot.core.interfaces import BalanceState, DzState, Setpoint
 from balancebot.core.profiles import RobotProfile

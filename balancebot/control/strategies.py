@@ -13,17 +13,25 @@ from __future__ import annotations
 
 import abc
 import dataclasses
-import functools
 import math
 from collections.abc import Callable
-from dataclasses import dataclass
-from typing import Protocol, TypedDict, Unpack
+from typing import Protocol
 
 import numpy as np
 
+from balancebot.control.dz_edges import Mirror, crossed_edge, inward_normal, mirror_cop
+from balancebot.control.setpoints import (
+    IDENTITY3,
+    ZERO6,
+    StiffnessRamp,
+    law_arrays,
+    principal_frame,
+    read_only,
+    stable_setpoint,
+)
 from balancebot.core.errors import UsageError
 from balancebot.core.interfaces import BalanceState, DzState, Setpoint
-from balancebot.core.profiles import AdmittanceSection, RobotProfile
+from balancebot.core.profiles import RobotProfile
 from balancebot.core.types import FloatArray
 
 STRATEGIES = ("transparent", "fsa", "mba", "hwa")
@@ -39,176 +47,6 @@ class Strategy(Protocol):
 
     def update(self, balance: BalanceState, T_W_handle: FloatArray, t: float) -> Setpoint:
         """Setpoint for this tick from the balance state and the measured handle pose/twist."""
-
-
-def _read_only(values: tuple[float, ...] | list[float] | FloatArray) -> FloatArray:
-    array = np.array(values, dtype=float)
-    array.flags.writeable = False
-    return array
-
-
-_ZERO6 = _read_only(np.zeros(6))
-_IDENTITY3 = _read_only(np.eye(3))
-
-
-@functools.lru_cache(maxsize=8)
-def _law_arrays(
-    mass: tuple[float, ...], damping: tuple[float, ...]
-) -> tuple[FloatArray, FloatArray]:
-    """Read-only ``(m_p, d_p)`` of a stable law, built once per profile."""
-    return _read_only(mass), _read_only(damping)
-
-
-class _Floor(TypedDict, total=False):
-    """The optional floor fields of :class:`Setpoint`."""
-
-    floor_z_W: float | None
-    floor_stiffness: float
-    floor_damping: float
-
-
-def stable_setpoint(
-    T_W_handle: FloatArray, law: AdmittanceSection, **floor: Unpack[_Floor]
-) -> Setpoint:
-    """The stable-state law: K = 0, the profile's mass and damping per W axis (R_WP = I).
-
-    ``floor`` passes the optional floor fields of :class:`Setpoint` (HWA).
-    """
-    m_p, d_p = _law_arrays(tuple(law.mass), tuple(law.damping))
-    return Setpoint(np.array(T_W_handle, dtype=float), _IDENTITY3, m_p, d_p, _ZERO6, **floor)
-
-
-def hold_setpoint(T_W_handle: FloatArray, robot: RobotProfile) -> Setpoint:
-    """Stiff hold at ``T_W_handle`` (mocap stale during assistance, force cap).
-
-    Translational stiffness ``safety.hold_stiffness`` [N/m]; each axis i gets
-    ``k_i = hold_stiffness·m_i/m_1`` (the same natural frequency on all six axes, so the
-    rotational stiffness in N·m/rad follows from the rotational inertia) and is critically
-    damped, ``d_i = 2·sqrt(k_i·m_i)``. Call once when the hold starts and reuse the result.
-    """
-    m_p = np.array(robot.admittance.mass, dtype=float)
-    k_p = robot.safety.hold_stiffness * m_p / m_p[0]
-    return Setpoint(
-        T_W_ref=np.array(T_W_handle, dtype=float),
-        R_WP=_IDENTITY3,
-        m_p=_read_only(m_p),
-        d_p=_read_only(2.0 * np.sqrt(k_p * m_p)),
-        k_p=_read_only(k_p),
-    )
-
-
-def principal_frame(p1_W: FloatArray) -> FloatArray:
-    """``R_WP = [p1 p2 p3]``: p2 = unit(e_z × p1) (e_x × p1 when p1 is near vertical), p3 = p1 × p2.
-
-    For a horizontal p1 this gives p3 = z.
-
-    >>> R_WP = principal_frame(np.array([3.0, 4.0, 0.0]))
-    >>> R_WP[:, 0].tolist(), R_WP[:, 1].tolist(), float(R_WP[2, 2])
-    ([0.6, 0.8, 0.0], [-0.8, 0.6, 0.0], 1.0)
-    """
-    x1, y1, z1 = p1_W.tolist()
-    n1 = math.sqrt(x1 * x1 + y1 * y1 + z1 * z1)
-    x1, y1, z1 = x1 / n1, y1 / n1, z1 / n1
-    x2, y2, z2 = (-y1, x1, 0.0) if abs(z1) < 0.9 else (0.0, -z1, y1)  # e_z × p1, e_x × p1
-    n2 = math.sqrt(x2 * x2 + y2 * y2 + z2 * z2)
-    x2, y2, z2 = x2 / n2, y2 / n2, z2 / n2
-    x3, y3, z3 = y1 * z2 - z1 * y2, z1 * x2 - x1 * z2, x1 * y2 - y1 * x2  # p1 × p2
-    return np.array(((x1, x2, x3), (y1, y2, y3), (z1, z2, z3)))
-
-
-class StiffnessRamp:
-    """Level s ∈ [0, 1] moving toward 0 or 1 at rate 1/duration_s, shaped by 3φ² − 2φ³.
-
-    Reversing mid-way continues from the current level, so s is continuous and
-    ``|Δs| ≤ 1.5·Δt/duration_s`` between any two calls.
-    """
-
-    def __init__(self, duration_s: float):
-        self.duration_s = duration_s
-        self.reset()
-
-    def reset(self) -> None:
-        self._phase0, self._t0, self._rising = 0.0, 0.0, False
-
-    @property
-    def rising(self) -> bool:
-        """Moving toward 1 (or resting there)."""
-        return self._rising
-
-    def set_rising(self, rising: bool, t: float) -> None:
-        self._phase0, self._t0, self._rising = self._phase(t), t, rising
-
-    def set(self, phase: float, rising: bool, t: float) -> None:
-        """Continue from ``phase`` ∈ [0, 1] at time t (a crossfade that starts full)."""
-        self._phase0, self._t0, self._rising = phase, t, rising
-
-    def _phase(self, t: float) -> float:
-        step = max(0.0, t - self._t0) / self.duration_s
-        return min(1.0, self._phase0 + step) if self._rising else max(0.0, self._phase0 - step)
-
-    def level(self, t: float) -> float:
-        phase = self._phase(t)
-        return phase * phase * (3.0 - 2.0 * phase)
-
-
-@dataclass(frozen=True)
-class Mirror:
-    """MBA geometry in W: the CoP mirrored across the mirror line, outside the DZ only."""
-
-    cop_mirrored_W: FloatArray  # (2,) m; the CoP itself when it is not outside the line
-    distance_m: float  # Δc_p = max(0, distance of the CoP outside the line) [m]
-    p1_W: FloatArray  # (3,) the line's horizontal inward unit normal (toward the DZ)
-
-
-def inward_normal(edge_W: tuple[FloatArray, FloatArray], dz_W: FloatArray) -> FloatArray:
-    """(2,) unit normal of the edge line pointing toward the DZ (its vertex mean).
-
-    The right edge of the unit square: inward is −x:
-
-    >>> square = np.array([(0.0, 0.0), (1.0, 0.0), (1.0, 1.0), (0.0, 1.0)])
-    >>> inward_normal((square[1], square[2]), square).tolist()
-    [-1.0, 0.0]
-    """
-    (ax, ay), (bx, by) = edge_W[0].tolist(), edge_W[1].tolist()
-    length = math.hypot(bx - ax, by - ay)
-    nx, ny = -(by - ay) / length, (bx - ax) / length
-    xs, ys = zip(*np.asarray(dz_W).tolist(), strict=True)
-    cx, cy = sum(xs) / len(xs), sum(ys) / len(ys)
-    sign = 1.0 if (cx - ax) * nx + (cy - ay) * ny >= 0.0 else -1.0
-    return np.array((sign * nx, sign * ny))
-
-
-def mirror_cop(cop_W: FloatArray, point_W: FloatArray, normal_in_W: FloatArray) -> Mirror:
-    """Mirror the CoP across the line through ``point_W`` with unit inward normal ``n`` (W, m).
-
-    ``Δc_p = max(0, −(c_p − a)·n)``: only the distance *outside* the line counts, so a CoP on
-    the DZ side of the line (back inside, or inside the border tolerance) yields Δc_p = 0 and
-    no push; p1 is always n, the inward normal, never its opposite.
-
-    A CoP 0.2 m below the x axis, the DZ above it:
-
-    >>> m = mirror_cop(np.array([0.5, -0.2]), np.zeros(2), np.array([0.0, 1.0]))
-    >>> m.cop_mirrored_W.tolist(), m.distance_m, m.p1_W.tolist()
-    ([0.5, 0.2], 0.2, [0.0, 1.0, 0.0])
-    """
-    cx, cy = float(cop_W[0]), float(cop_W[1])
-    nx, ny = float(normal_in_W[0]), float(normal_in_W[1])
-    outside = max(0.0, -((cx - float(point_W[0])) * nx + (cy - float(point_W[1])) * ny))
-    mirrored = np.array((cx + 2.0 * outside * nx, cy + 2.0 * outside * ny))
-    return Mirror(mirrored, outside, np.array((nx, ny, 0.0)))
-
-
-def crossed_edge(balance: BalanceState) -> tuple[FloatArray, FloatArray]:
-    """The DZ edge crossed at {1}: ``balance.edge_W``, else the DZ edge nearest to the CoP."""
-    if balance.edge_W is not None:
-        return balance.edge_W
-    dz = np.asarray(balance.dz_W, dtype=float)
-    ends = np.roll(dz, -1, axis=0)
-    seg = ends - dz
-    along = np.clip(np.einsum("ij,ij->i", balance.cop_W - dz, seg) / np.sum(seg**2, axis=1), 0, 1)
-    gaps = np.linalg.norm(dz + along[:, None] * seg - balance.cop_W, axis=1)
-    i = int(np.argmin(gaps))
-    return dz[i], ends[i]
 
 
 class Transparent:
@@ -266,18 +104,18 @@ class _SpringAssistance(abc.ABC):
 
     def __init__(self, robot: RobotProfile):
         self._law = robot.admittance
-        self._m_p, d_p = _law_arrays(tuple(self._law.mass), tuple(self._law.damping))
+        self._m_p, d_p = law_arrays(tuple(self._law.mass), tuple(self._law.damping))
         self._k_p1 = robot.strategy.k_p1
         self._d_p1_critical = 2.0 * math.sqrt(self._k_p1 * self._m_p[0])
         self._spring_level = 0.0
-        self._spring_gains = (d_p, _ZERO6)  # read-only (d_p, k_p) at _spring_level
+        self._spring_gains = (d_p, ZERO6)  # read-only (d_p, k_p) at _spring_level
         self._ramp = StiffnessRamp(robot.strategy.stiffness_ramp_s)
         self._anchor_normal = np.zeros(2)  # inward normal of the edge of the last anchor
         self._assisting = False
         self._previous_state = DzState.STABLE
         self._frozen: tuple[FloatArray, FloatArray] = (np.eye(4), _E_X)
         self._p1_cached: list[float] | None = None  # p1_W of the read-only principal frame _R_WP
-        self._R_WP = _IDENTITY3
+        self._R_WP = IDENTITY3
 
     def reset(self, T_W_handle: FloatArray, t: float) -> None:
         self._ramp.reset()
@@ -318,11 +156,11 @@ class _SpringAssistance(abc.ABC):
             damping[0] += level * (self._d_p1_critical - damping[0])
             stiffness = (level * self._k_p1, 0.0, 0.0, 0.0, 0.0, 0.0)
             self._spring_level = level
-            self._spring_gains = (_read_only(damping), _read_only(stiffness))
+            self._spring_gains = (read_only(damping), read_only(stiffness))
         d_p, k_p = self._spring_gains
         p1 = p1_W.tolist()
         if p1 != self._p1_cached:  # p1 is constant during an MBA assistance
-            self._p1_cached, self._R_WP = p1, _read_only(principal_frame(p1_W))
+            self._p1_cached, self._R_WP = p1, read_only(principal_frame(p1_W))
         return Setpoint(T_W_ref, self._R_WP, self._m_p, d_p, k_p)
 
     @abc.abstractmethod
@@ -423,7 +261,7 @@ class MirroredBalance(_SpringAssistance):
         push_N = level * self._k_p1 * 2.0 * self._mirror.distance_m
         px, py, pz = self._mirror.p1_W.tolist()
         extra_W = np.array((push_N * px, push_N * py, push_N * pz, 0.0, 0.0, 0.0))
-        return dataclasses.replace(setpoint, k_p=_ZERO6, wrench_extra_W=extra_W)
+        return dataclasses.replace(setpoint, k_p=ZERO6, wrench_extra_W=extra_W)
 
     def _mirror_of(self, balance: BalanceState) -> Mirror:
         """The mirror across the edge the CoP is outside of; inside (no edge), Δc_p = 0."""

@@ -28,13 +28,10 @@ from balancebot.balance.estimator import BalanceEstimator
 from balancebot.balance.registration import Registration, RegistrationFit, to_robot_world
 from balancebot.control.admittance import Admittance, Bounds, Measured
 from balancebot.control.base_observer import BaseObserver
+from balancebot.control.dz_edges import inward_normal
 from balancebot.control.safety import SafetyFilter
-from balancebot.control.strategies import (
-    StiffnessRamp,
-    hold_setpoint,
-    inward_normal,
-    make_strategy,
-)
+from balancebot.control.setpoints import StiffnessRamp, hold_setpoint
+from balancebot.control.strategies import make_strategy
 from balancebot.control.wholebody import WholeBody
 from balancebot.control.wrench import WrenchProcessor
 from balancebot.core.errors import DriverError, IKError
