@@ -50,7 +50,7 @@ def bench(
 
     robot, subject = load_robot(robot_path), load_subject(subject_path or DEFAULT_SUBJECT)
     if sim_bench:
-        from balancebot.experiment.campaign import bench_sim
+        from balancebot.experiment.bench import bench_sim
 
         result = bench_sim(robot, sim_s=sim_seconds, strategy=strategy)
         if campaign_trials:

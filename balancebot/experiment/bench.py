@@ -10,9 +10,11 @@ from __future__ import annotations
 import logging
 import math
 import os
+import tempfile
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -22,7 +24,16 @@ from balancebot.control.wholebody import WholeBody
 from balancebot.control.wrench import unloaded_reading_S
 from balancebot.core.interfaces import HumanSample, WrenchReading
 from balancebot.core.profiles import RobotProfile, SubjectProfile
-from balancebot.experiment.campaign import CampaignConfig, plan_trials, run_trial_job
+from balancebot.experiment.campaign import (
+    CampaignConfig,
+    RepeatingTrials,
+    calibrate,
+    plan_trials,
+    population,
+    run_trial_job,
+    run_trials,
+    subject_meta,
+)
 from balancebot.experiment.cohort import calibrated_profiles, drawn_people, trial_jobs
 from balancebot.experiment.executor import DaskCluster, Executor, InProcess, LocalPool, run_ordered
 from balancebot.robot.model import URDF_PATH, base_q_for_handle
@@ -191,4 +202,28 @@ def bench_campaign(robot: RobotProfile, trials: int, strategy: str = "mba") -> d
         "dask_vs_pool": on_dask / two,
         "goal_scaling": 1.8,
         "goal_dask_vs_pool": 0.9,
+    }
+
+
+def bench_sim(robot: RobotProfile, sim_s: float = 12.0, strategy: str = "mba") -> dict:
+    """Real-time factor of one worker: a forward trial of the first virtual subject."""
+    config = CampaignConfig(subjects=1, trials=1, strategies=(strategy,))
+    vs = population(config)[0]
+    subject = calibrate(vs, robot, seed=1)
+    with tempfile.TemporaryDirectory() as tmp:
+        t0 = time.perf_counter()
+        summary = run_trials(
+            robot, vs.person, subject, strategy,
+            RepeatingTrials,
+            Path(tmp) / "log.csv", subject_meta(subject, strategy, 1), seed=1, duration_s=sim_s,
+        )  # fmt: skip
+        wall_s = time.perf_counter() - t0
+    simulated_s = summary.ticks * robot.control.dt
+    return {
+        "sim_rtf": simulated_s / wall_s,
+        "sim_s": simulated_s,
+        "wall_s": wall_s,
+        "tick_us": 1e6 * wall_s / max(summary.ticks, 1),
+        "control_tick_us_median": summary.tick_us_median,
+        "goal_rtf": 10.0,
     }

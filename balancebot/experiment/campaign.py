@@ -408,29 +408,3 @@ def run_campaign(
 def campaign_config_dict(config: CampaignConfig, robot: RobotProfile) -> dict:
     return {**asdict(config), "robot": robot.name, "trial_timeout_s": TRIAL_TIMEOUT_S,
             "lateral_dz_frac": LATERAL_DZ_FRAC}  # fmt: skip
-
-
-def bench_sim(robot: RobotProfile, sim_s: float = 12.0, strategy: str = "mba") -> dict:
-    """Real-time factor of one worker: a forward trial of the first virtual subject."""
-    config = CampaignConfig(subjects=1, trials=1, strategies=(strategy,))
-    vs = population(config)[0]
-    subject = calibrate(vs, robot, seed=1)
-    import tempfile
-
-    with tempfile.TemporaryDirectory() as tmp:
-        t0 = time.perf_counter()
-        summary = run_trials(
-            robot, vs.person, subject, strategy,
-            RepeatingTrials,
-            Path(tmp) / "log.csv", subject_meta(subject, strategy, 1), seed=1, duration_s=sim_s,
-        )  # fmt: skip
-        wall_s = time.perf_counter() - t0
-    simulated_s = summary.ticks * robot.control.dt
-    return {
-        "sim_rtf": simulated_s / wall_s,
-        "sim_s": simulated_s,
-        "wall_s": wall_s,
-        "tick_us": 1e6 * wall_s / max(summary.ticks, 1),
-        "control_tick_us_median": summary.tick_us_median,
-        "goal_rtf": 10.0,
-    }
