@@ -267,7 +267,8 @@ def plot_example(log_path: Path | str, strategy: str, out_path: Path | str) -> P
     meta = read_meta(log_path) if meta_path(log_path).exists() else {}
     subject = meta.get("subject", Path(log_path).stem)
     title = (
-        f"{subject} · {strategy.upper()} · {trial.direction.upper()} · trial {trial.number}"
+        f"{subject} · {strategy.upper()} · {trial.direction.upper()} · trial "
+        f"{meta.get('trial', trial.number)}"
         f" ({'success' if trial.success else 'failed: ' + trial.outcome})"
     )
     return plot_trial(log, trial, out_path, title, dz_x=dz_limits_x(log, trials))
