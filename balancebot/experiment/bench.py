@@ -184,7 +184,8 @@ def bench_campaign(robot: RobotProfile, trials: int, strategy: str = "mba") -> d
             n_workers=2,
             threads_per_worker=1,
             processes=True,
-            dashboard_address=":0",  # a free port: no clash with another cluster
+            dashboard_address=None,  # no dashboard: its periodic updates would share the cores
+            memory_limit=0,  # no memory monitor polling in the nannies
             silence_logs=logging.ERROR,
         ) as local,
         DaskCluster(local.scheduler_address) as dask,
