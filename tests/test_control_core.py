@@ -43,10 +43,10 @@ class Loop:
         q0 = np.r_[base_q_for_handle(np.array([0.3, -0.18]), arm_q), arm_q]
         self.robot = KinematicRobot(q0, DT, wb.q_min, wb.q_max)
         self.t, self.k = 0.0, 0
-        rest = [self._reading(lambda t: (0.0, 0.0, 0.0)) for _ in range(ROBOT.wrench.bias_samples)]
+        rest = [self.reading(lambda t: (0.0, 0.0, 0.0)) for _ in range(ROBOT.wrench.bias_samples)]
         self.tick.start(self.robot.read(), rest, 0.0)
 
-    def _reading(self, push: Push) -> WrenchReading:
+    def reading(self, push: Push) -> WrenchReading:
         _, T_W_S = self.tick.wholebody.fk(self.robot.q)
         R_W_S = T_W_S[:3, :3]
         force_S = R_W_S.T @ np.array(push(self.t))
@@ -70,7 +70,7 @@ class Loop:
                 com_W = np.array((com(self.t), 0.0, 0.95))
                 sample = type(base)(**{**base.__dict__, "t": self.t, "com_W": com_W,
                                        "com_vel_W": None})  # fmt: skip
-            result = self.tick.step(sample, self._reading(push), self.robot.read(), self.t)
+            result = self.tick.step(sample, self.reading(push), self.robot.read(), self.t)
             self.robot.command(result.qdot)
             results.append(result)
         return results
@@ -194,7 +194,7 @@ def test_a_60_ms_odometry_delay_is_outside_the_loop(tau_s: float, stable: bool) 
     loop = Loop()
     loop.tick = ControlTick(robot, SUBJECT, "transparent", URDF_PATH, T_W_M=IDENTITY)
     loop.robot = delayed = DelayedOdometry(loop.robot, 0.06)
-    rest = [loop._reading(lambda t: (0.0, 0.0, 0.0)) for _ in range(ROBOT.wrench.bias_samples)]
+    rest = [loop.reading(lambda t: (0.0, 0.0, 0.0)) for _ in range(ROBOT.wrench.bias_samples)]
     loop.tick.start(delayed.read(), rest, loop.t)
     loop.run(0.5, lambda t: (30.0, 0.0, 0.0))
     after = loop.run(2.5, lambda t: (0.0, 0.0, 0.0))

@@ -3,6 +3,9 @@ draws the person as a skeleton in every mode, classifies the CoP, and fails with
 
 from __future__ import annotations
 
+import contextlib
+import os
+import signal
 import time
 
 import meshcat.visualizer
@@ -186,8 +189,11 @@ def test_server_that_cannot_start_is_a_clear_error(monkeypatch: pytest.MonkeyPat
 
 def test_a_server_that_stops_turns_the_viewer_off() -> None:
     viewer = Viewer(timeout_s=0.2)
-    viewer._vis.window.server_proc.kill()
-    viewer._vis.window.server_proc.wait()
+    pid = viewer.server_pid
+    assert pid is not None
+    os.kill(pid, signal.SIGKILL)
+    with contextlib.suppress(ChildProcessError):
+        os.waitpid(pid, 0)  # reap it (it is this process's child)
     assert viewer.update(0.0, frame)  # queued: nobody can tell yet
     time.sleep(0.3)
     assert not viewer.update(1.0, frame)

@@ -226,6 +226,13 @@ class Viewer(Closing):
         """Where a browser shows the scene."""
         return str(self._vis.url())
 
+    @property
+    def server_pid(self) -> int | None:
+        """The process id of the meshcat server this viewer started (None when it connected
+        to a server already running): an operator's ``kill`` target when the view hangs."""
+        proc = getattr(self._vis.window, "server_proc", None)
+        return None if proc is None else int(proc.pid)
+
     def _material(self, name: str) -> object:
         """Unlit: the colour as given from every side (and in a screenshot)."""
         return self._g.MeshBasicMaterial(color=COLORS[name])
