@@ -147,3 +147,21 @@ def test_no_reference_to_the_old_design_notes() -> None:
                 if pattern.search(line):
                     found.append(f"{path.relative_to(ROOT)}:{number}: {line.strip()}")
     assert not found, "references to documents outside the repository:\n" + "\n".join(found)
+
+
+#: A module path in the prose: ``balancebot/x.py`` or a stage folder's ``control/x.py``.
+MODULE_PATH = re.compile(
+    r"(?<![\w/])((?:balancebot/)?(?:core|robot|drivers|balance|control|runtime|sim|analysis"
+    r"|experiment|viz|cli)/[\w/]+\.py|balancebot/\w+\.py)"
+)
+
+
+def test_module_paths_in_the_prose_exist() -> None:
+    """Every module the README and docs/ name by path is where they say (the layout moves)."""
+    missing = []
+    for path in [ROOT / "README.md", *sorted(DOCS.glob("*.md"))]:
+        for match in MODULE_PATH.finditer(path.read_text(encoding="utf-8")):
+            module = match[1] if match[1].startswith("balancebot/") else f"balancebot/{match[1]}"
+            if not (ROOT / module).exists():
+                missing.append(f"{path.relative_to(ROOT)}: {match[1]}")
+    assert not missing, "module paths that do not exist:\n" + "\n".join(missing)
