@@ -3,11 +3,13 @@
 from __future__ import annotations
 
 import json
+import statistics
 import subprocess
 
 from click.testing import CliRunner
 
 from balancebot.cli.app import cli
+from balancebot.experiment.bench import ROUNDS
 from balancebot.experiment.sigkill import balancebot_command
 
 
@@ -45,5 +47,6 @@ def test_the_console_carries_only_our_output_and_the_throughput() -> None:
     assert out["sim_s"] >= 0.2 and out["campaign_trials"] == 2
     assert out["scaling"] == out["trials_per_s_2"] / out["trials_per_s_1"]
     assert out["efficiency"] == out["scaling"] / 2
-    assert out["dask_vs_pool"] == out["dask_trials_per_s_2"] / out["trials_per_s_2"]
+    rounds = out["dask_vs_pool_rounds"]
+    assert len(rounds) == ROUNDS and out["dask_vs_pool"] == statistics.median(rounds)
     assert out["machine_scaling"] > 0.0

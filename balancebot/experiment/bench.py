@@ -10,6 +10,7 @@ from __future__ import annotations
 import logging
 import math
 import os
+import statistics
 import tempfile
 import time
 from collections.abc import Callable, Sequence
@@ -144,6 +145,7 @@ def _tasks_per_s(executor: Executor, fn: Callable[[Any], object], items: Sequenc
     return len(items) / (time.perf_counter() - t0)
 
 
+ROUNDS = 3  # the 2-process pool and the LocalCluster alternate this many times
 REFERENCE_TASKS = 8
 REFERENCE_ITERATIONS = 2_000_000  # about 0.1 s of pure Python per task
 
@@ -162,7 +164,9 @@ def bench_campaign(robot: RobotProfile, trials: int, strategy: str = "mba") -> d
     here first) on 1 and on 2 local processes and on a Dask LocalCluster of 2 one-thread
     worker processes; the workers are started and warmed up before the clock starts.
     ``scaling`` = 2-process rate / 1-process rate (goal ≥ 1.8), ``efficiency`` = scaling / 2,
-    ``dask_vs_pool`` = the LocalCluster's rate / the 2-process pool's (goal ≥ 0.9);
+    ``dask_vs_pool`` = the median over :data:`ROUNDS` alternated runs of the LocalCluster's
+    rate / the 2-process pool's (goal ≥ 0.9; each round's ratio in ``dask_vs_pool_rounds``),
+    the 2-process and the LocalCluster's rates their medians over the rounds;
     ``machine_scaling`` = the same ratio for :func:`reference_task`, timed on the same pools
     right after the trials."""
     from distributed import LocalCluster
@@ -174,12 +178,12 @@ def bench_campaign(robot: RobotProfile, trials: int, strategy: str = "mba") -> d
     )[0]
     jobs = trial_jobs(plan_trials(config), robot, people.persons, profiles)[:trials]
     reference = [REFERENCE_ITERATIONS] * REFERENCE_TASKS
-    rates = {}
-    for workers in (1, 2):
-        with LocalPool(workers) as pool:
-            rates[workers] = _tasks_per_s(pool, run_trial_job, jobs)
-            rates[-workers] = _tasks_per_s(pool, reference_task, reference)
+    with LocalPool(1) as pool:
+        one = _tasks_per_s(pool, run_trial_job, jobs)
+        reference_one = _tasks_per_s(pool, reference_task, reference)
+    pool_rates, dask_rates = [], []
     with (
+        LocalPool(2) as pool,
         LocalCluster(
             n_workers=2,
             threads_per_worker=1,
@@ -190,17 +194,22 @@ def bench_campaign(robot: RobotProfile, trials: int, strategy: str = "mba") -> d
         ) as local,
         DaskCluster(local.scheduler_address) as dask,
     ):
-        on_dask = _tasks_per_s(dask, run_trial_job, jobs)
-    one, two = rates[1], rates[2]
+        for _ in range(ROUNDS):  # alternated: both meet the same moments of the machine's load
+            pool_rates.append(_tasks_per_s(pool, run_trial_job, jobs))
+            dask_rates.append(_tasks_per_s(dask, run_trial_job, jobs))
+        reference_two = _tasks_per_s(pool, reference_task, reference)
+    ratios = [d / p for d, p in zip(dask_rates, pool_rates, strict=True)]
+    two, on_dask = statistics.median(pool_rates), statistics.median(dask_rates)
     return {
         "campaign_trials": len(jobs),
         "trials_per_s_1": one,
         "trials_per_s_2": two,
         "scaling": two / one,
         "efficiency": two / (2 * one),
-        "machine_scaling": rates[-2] / rates[-1],
+        "machine_scaling": reference_two / reference_one,
         "dask_trials_per_s_2": on_dask,
-        "dask_vs_pool": on_dask / two,
+        "dask_vs_pool": statistics.median(ratios),
+        "dask_vs_pool_rounds": ratios,
         "goal_scaling": 1.8,
         "goal_dask_vs_pool": 0.9,
     }
