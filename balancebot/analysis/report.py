@@ -258,13 +258,14 @@ def write_trials_csv(path: Path | str, results: Sequence[TrialResult]) -> Path:
 
 
 def plot_example(log_path: Path | str, strategy: str, out_path: Path | str) -> Path:
-    """Four-panel figure of one trial of ``log_path``: its first success, else its first trial."""
+    """Four-panel figure of one trial of ``log_path`` (of those :func:`log_trials` finds): its
+    first success, else its first trial."""
     log = read_run_log(log_path)
-    trials = find_trials(log)
+    meta = read_meta(log_path) if meta_path(log_path).exists() else {}
+    trials = log_trials(log, meta)
     if not trials:
         raise RunLogError(log_path, "dz_state", "no trial in this log to plot")
     trial = next((t for t in trials if t.success), trials[0])
-    meta = read_meta(log_path) if meta_path(log_path).exists() else {}
     subject = meta.get("subject", Path(log_path).stem)
     title = (
         f"{subject} · {strategy.upper()} · {trial.direction.upper()} · trial "

@@ -175,12 +175,11 @@ def tune(
     robot = load_robot(robot_path)
     params = parse_params(param_specs, robot)
     config, people = campaign.people((strategy,))
-    seed = campaign.seed
     out_dir = out_dir or opts.default_out("tune")
     out_dir.mkdir(parents=True, exist_ok=True)
     storage = storage or f"sqlite:///{(out_dir / 'study.db').resolve()}"
     who = people.profiles[0].id if campaign.subject_path else f"{config.subjects} virtual"
-    study = open_study(storage, study_name(strategy, params, config, who), seed)
+    study = open_study(storage, study_name(strategy, params, config, who), campaign.seed)
     console = Console()
     with make_executor(campaign.workers, campaign.cluster) as executor:
         console.print(
@@ -190,7 +189,7 @@ def tune(
         )
         with stage_bars(console) as progress:
             profiles = calibrated_profiles(
-                people, [people.persons], robot, seed, executor, progress
+                people, [people.persons], robot, campaign.seed, executor, progress
             )[0]
             objective = Objective(
                 params, config, robot, people, profiles, executor, progress, budget
