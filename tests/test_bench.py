@@ -9,7 +9,6 @@ import subprocess
 from click.testing import CliRunner
 
 from balancebot.cli.app import cli
-from balancebot.experiment.bench import ROUNDS
 from balancebot.experiment.sigkill import balancebot_command
 
 
@@ -39,14 +38,15 @@ def test_the_console_carries_only_our_output_and_the_throughput() -> None:
     """PyBullet's C banner and connect messages, and Dask's logs, stay off stdout and stderr
     (a real process: the C code writes to the file descriptors, which CliRunner does not
     capture); the campaign throughput figures are ratios of rates measured in the run."""
-    args = ["bench", "--sim", "--sim-seconds", "0.2", "--campaign-trials", "2", "--json"]
+    args = ["bench", "--sim", "--sim-seconds", "0.2", "--campaign-trials", "2", "--rounds", "2"]
+    args.append("--json")
     done = subprocess.run(balancebot_command(*args), capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stderr
     assert done.stderr == ""
     out = json.loads(done.stdout)
     assert out["sim_s"] >= 0.2 and out["campaign_trials"] == 2
-    assert out["scaling"] == out["trials_per_s_2"] / out["trials_per_s_1"]
+    assert out["rounds"] == 2
+    for figure in ("scaling", "dask_vs_pool", "machine_scaling"):  # medians of paired rounds
+        rounds = out[f"{figure}_rounds"]
+        assert len(rounds) == 2 and out[figure] == statistics.median(rounds) > 0.0
     assert out["efficiency"] == out["scaling"] / 2
-    rounds = out["dask_vs_pool_rounds"]
-    assert len(rounds) == ROUNDS and out["dask_vs_pool"] == statistics.median(rounds)
-    assert out["machine_scaling"] > 0.0

@@ -14,6 +14,11 @@ from balancebot.cli.options import (
 from balancebot.core.profiles import DEFAULT_SUBJECT, load_robot, load_subject
 
 
+def _spread(values: list[float]) -> str:
+    """``min–max`` of the rounds' ratios."""
+    return f"{min(values):.2f}–{max(values):.2f}"
+
+
 @click.command()
 @robot_option
 @subject_option
@@ -34,6 +39,13 @@ from balancebot.core.profiles import DEFAULT_SUBJECT, load_robot, load_subject
     type=click.IntRange(min=0),
     help="Trials of the campaign throughput bench of --sim (1 and 2 workers, Dask); 0: skip.",
 )
+@click.option(
+    "--rounds",
+    default=3,
+    show_default=True,
+    type=click.IntRange(min=1),
+    help="Turns the 1-process, 2-process and Dask executors take in the throughput bench.",
+)
 @click.option("--json", "as_json", is_flag=True, help="Print one JSON object.")
 def bench(
     robot_path: Path,
@@ -43,6 +55,7 @@ def bench(
     sim_bench: bool,
     sim_seconds: float,
     campaign_trials: int,
+    rounds: int,
     as_json: bool,
 ) -> None:
     """Time the control tick (or the simulation) against its budget."""
@@ -56,7 +69,7 @@ def bench(
         if campaign_trials:
             from balancebot.experiment.bench import bench_campaign
 
-            result |= bench_campaign(robot, campaign_trials, strategy)
+            result |= bench_campaign(robot, campaign_trials, strategy, rounds)
         if as_json:
             click.echo(json.dumps(result))
             return
@@ -67,13 +80,17 @@ def bench(
         )
         if campaign_trials:
             click.echo(
-                f"campaign ({result['campaign_trials']} {strategy} trials): "
+                f"campaign ({result['campaign_trials']} {strategy} trials, medians of "
+                f"{rounds} rounds): "
                 f"{result['trials_per_s_1']:.2f} trials/s on 1 process, "
                 f"{result['trials_per_s_2']:.2f} on 2 = {result['scaling']:.2f}× "
                 f"(efficiency {100 * result['efficiency']:.0f} %, goal ≥ 1.8×; the machine gives "
                 f"pure Python {result['machine_scaling']:.2f}×); Dask LocalCluster "
                 f"of 2 workers {result['dask_trials_per_s_2']:.2f} trials/s = "
-                f"{100 * result['dask_vs_pool']:.0f} % of the pool's (goal ≥ 90 %)"
+                f"{100 * result['dask_vs_pool']:.0f} % of the pool's (goal ≥ 90 %); rounds: "
+                f"scaling {_spread(result['scaling_rounds'])}, machine "
+                f"{_spread(result['machine_scaling_rounds'])}, Dask / pool "
+                f"{_spread(result['dask_vs_pool_rounds'])}"
             )
         return
     tick = bench_tick(robot, subject, strategy, ticks)

@@ -145,7 +145,6 @@ def _tasks_per_s(executor: Executor, fn: Callable[[Any], object], items: Sequenc
     return len(items) / (time.perf_counter() - t0)
 
 
-ROUNDS = 3  # the 2-process pool and the LocalCluster alternate this many times
 REFERENCE_TASKS = 8
 REFERENCE_ITERATIONS = 2_000_000  # about 0.1 s of pure Python per task
 
@@ -159,18 +158,32 @@ def reference_task(n: int) -> int:
     return total
 
 
-def bench_campaign(robot: RobotProfile, trials: int, strategy: str = "mba") -> dict:
+def _round_ratios(numerators: Sequence[float], denominators: Sequence[float]) -> list[float]:
+    """Each round's ratio of two rates measured in that round: a ratio of rates measured
+    minutes apart would carry the machine's drift, one measured in the same round cancels
+    most of it."""
+    return [n / d for n, d in zip(numerators, denominators, strict=True)]
+
+
+def bench_campaign(robot: RobotProfile, trials: int, strategy: str, rounds: int) -> dict:
     """Throughput [trials/s] of the same campaign trials (two virtual subjects, calibrated
     here first) on 1 and on 2 local processes and on a Dask LocalCluster of 2 one-thread
-    worker processes; the workers are started and warmed up before the clock starts.
-    ``scaling`` = 2-process rate / 1-process rate (goal ≥ 1.8), ``efficiency`` = scaling / 2,
-    ``dask_vs_pool`` = the median over :data:`ROUNDS` alternated runs of the LocalCluster's
-    rate / the 2-process pool's (goal ≥ 0.9; each round's ratio in ``dask_vs_pool_rounds``),
-    the 2-process and the LocalCluster's rates their medians over the rounds;
-    ``machine_scaling`` = the same ratio for :func:`reference_task`, timed on the same pools
-    right after the trials."""
+    worker processes, which take turns ``rounds`` times (each round in a rotated order), their
+    workers started and warmed up before the clock starts.
+
+    ``scaling`` = the median over the rounds of the round's 2-process rate / 1-process rate
+    (goal ≥ 1.8), ``efficiency`` = scaling / 2, ``dask_vs_pool`` = the same for the
+    LocalCluster's rate / the 2-process pool's (goal ≥ 0.9), ``machine_scaling`` = the same as
+    ``scaling`` for :func:`reference_task`, timed on the same pools in each round; each
+    round's ratios are in the ``*_rounds`` lists, and ``trials_per_s_*`` are the median rates.
+    The pools' processes are forked before the LocalCluster starts: a Dask nanny writes its
+    pre-spawn environment (``MALLOC_TRIM_THRESHOLD_``, ``OMP_NUM_THREADS`` …) into the
+    environment of the process that starts it (``distributed/nanny.py``), which processes
+    forked later would inherit."""
     from distributed import LocalCluster
 
+    if rounds < 1:
+        raise ValueError(f"rounds must be at least 1, not {rounds}")
     config = CampaignConfig(subjects=2, trials=math.ceil(trials / 2), strategies=(strategy,))
     people = drawn_people(config)
     profiles = calibrated_profiles(
@@ -178,38 +191,44 @@ def bench_campaign(robot: RobotProfile, trials: int, strategy: str = "mba") -> d
     )[0]
     jobs = trial_jobs(plan_trials(config), robot, people.persons, profiles)[:trials]
     reference = [REFERENCE_ITERATIONS] * REFERENCE_TASKS
-    with LocalPool(1) as pool:
-        one = _tasks_per_s(pool, run_trial_job, jobs)
-        reference_one = _tasks_per_s(pool, reference_task, reference)
-    pool_rates, dask_rates = [], []
-    with (
-        LocalPool(2) as pool,
-        LocalCluster(
-            n_workers=2,
-            threads_per_worker=1,
-            processes=True,
-            dashboard_address=None,  # no dashboard: its periodic updates would share the cores
-            memory_limit=0,  # no memory monitor polling in the nannies
-            silence_logs=logging.ERROR,
-        ) as local,
-        DaskCluster(local.scheduler_address) as dask,
-    ):
-        for _ in range(ROUNDS):  # alternated: both meet the same moments of the machine's load
-            pool_rates.append(_tasks_per_s(pool, run_trial_job, jobs))
-            dask_rates.append(_tasks_per_s(dask, run_trial_job, jobs))
-        reference_two = _tasks_per_s(pool, reference_task, reference)
-    ratios = [d / p for d, p in zip(dask_rates, pool_rates, strict=True)]
-    two, on_dask = statistics.median(pool_rates), statistics.median(dask_rates)
+    rates: dict[str, list[float]] = {"one": [], "two": [], "dask": []}
+    reference_rates: dict[str, list[float]] = {"one": [], "two": []}
+    with LocalPool(1) as one, LocalPool(2) as two:
+        for pool in (one, two):
+            run_ordered(pool, _import_the_simulation, range(2 * pool.workers))  # forked now
+        with (
+            LocalCluster(
+                n_workers=2,
+                threads_per_worker=1,
+                processes=True,
+                dashboard_address=None,  # no dashboard: its periodic updates share the cores
+                memory_limit=0,  # no memory monitor polling in the nannies
+                silence_logs=logging.ERROR,
+            ) as local,
+            DaskCluster(local.scheduler_address) as dask,
+        ):
+            executors: list[tuple[str, Executor]] = [("one", one), ("two", two), ("dask", dask)]
+            for r in range(rounds):
+                for name, executor in executors[r % 3 :] + executors[: r % 3]:
+                    rates[name].append(_tasks_per_s(executor, run_trial_job, jobs))
+                for name, pool in (("one", one), ("two", two)):
+                    reference_rates[name].append(_tasks_per_s(pool, reference_task, reference))
+    scaling = _round_ratios(rates["two"], rates["one"])
+    on_dask = _round_ratios(rates["dask"], rates["two"])
+    machine = _round_ratios(reference_rates["two"], reference_rates["one"])
     return {
         "campaign_trials": len(jobs),
-        "trials_per_s_1": one,
-        "trials_per_s_2": two,
-        "scaling": two / one,
-        "efficiency": two / (2 * one),
-        "machine_scaling": reference_two / reference_one,
-        "dask_trials_per_s_2": on_dask,
-        "dask_vs_pool": statistics.median(ratios),
-        "dask_vs_pool_rounds": ratios,
+        "rounds": rounds,
+        "trials_per_s_1": statistics.median(rates["one"]),
+        "trials_per_s_2": statistics.median(rates["two"]),
+        "dask_trials_per_s_2": statistics.median(rates["dask"]),
+        "scaling": statistics.median(scaling),
+        "scaling_rounds": scaling,
+        "efficiency": statistics.median(scaling) / 2,
+        "machine_scaling": statistics.median(machine),
+        "machine_scaling_rounds": machine,
+        "dask_vs_pool": statistics.median(on_dask),
+        "dask_vs_pool_rounds": on_dask,
         "goal_scaling": 1.8,
         "goal_dask_vs_pool": 0.9,
     }
