@@ -1,4 +1,5 @@
-"""The ``>>>`` examples in the docstrings of the small geometry and control helpers run and hold.
+"""The ``>>>`` examples in the docstrings of the small geometry, control and analysis helpers run
+and hold.
 
 Only these pure modules are imported (no drivers, no simulation), and each must contribute
 examples: a module whose examples were all lost would fail here instead of passing empty.
@@ -20,6 +21,7 @@ MODULES = (
     "balancebot.control.setpoints",
     "balancebot.control.dz_edges",
     "balancebot.control.wrench",
+    "balancebot.analysis.elbow",
 )
 
 

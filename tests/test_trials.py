@@ -27,25 +27,31 @@ def synthetic_log(
     steps_s: Sequence[float] = (),
     wiggle: Callable[[np.ndarray], np.ndarray] | None = None,
     stop_s: float = np.inf,
+    events: Sequence[tuple[float, str]] = (),
 ) -> Path:
     """A simulation-like log whose CoP x follows the (t [s], x [m]) ``knots`` (+ ``wiggle``).
 
     The DZ is [BWD_X, FWD_X]; dz_state, dist_out, the human force, the hand and an elbow
-    angle follow from the CoP; ``step`` events at ``steps_s``; exit/reentry events as the
-    simulator writes them; the loop's mode is ``stop`` from ``stop_s`` on.
+    angle (``elbow_rad`` = 1.4 − 2 x) follow from the CoP; ``step`` events at ``steps_s``;
+    exit/reentry events at the DZ's border; the person's ``events`` (t [s], name) at their
+    ticks; the loop's mode is ``stop`` from ``stop_s`` on.
     """
     t = np.arange(0.0, knots[-1][0] + DT / 2, DT)
     x = np.interp(t, *zip(*knots, strict=True)) + (wiggle(t) if wiggle else 0.0)
     dist = np.maximum(x - FWD_X, BWD_X - x)
     out = dist > 0
     step_rows = {int(round(s / DT)) for s in steps_s}
+    person_events: dict[int, list[str]] = {}
+    for s, name in events:
+        person_events.setdefault(int(round(s / DT)), []).append(name)
     with RunLog(path, columns=SIM_COLUMNS) as log:
         for k in range(len(t)):
             state = 0 if not out[k] else (1 if k == 0 or not out[k - 1] else 2)
             f_x = -np.sign(x[k]) * FORCE_GAIN * max(dist[k], 0.0)
-            events = (
+            border = (
                 ["exit"] if state == 1 else ["reentry"] if k and out[k - 1] and not out[k] else []
             )
+            noted = border + person_events.get(k, []) + (["step"] if k in step_rows else [])
             log.write(
                 {
                     "t": t[k], "cop_x": x[k], "cop_y": 0.0, "dz_state": state,
@@ -54,7 +60,7 @@ def synthetic_log(
                     "ref_x": 0.35, "ref_y": 0.0, "ref_z": 1.0, "elbow_rad": 1.4 - 2.0 * x[k],
                     "mode": "stop" if t[k] >= stop_s else "run", "true_cop_x": 1.1 * x[k],
                     "person": "fall" if out[k] else "quiet",
-                    "fault": ";".join(events + (["step"] if k in step_rows else [])),
+                    "fault": ";".join(noted),
                 }
             )  # fmt: skip
     return path
@@ -153,6 +159,7 @@ def test_event_rows_reads_combined_cells() -> None:
     fault = np.array(["", "step", "exit;step", "reentry", "ft_stale: 0.03 s", "footstep"])
     assert event_rows(fault, "step").tolist() == [False, True, True, False, False, False]
     assert event_rows(fault, "ft_stale").tolist() == [False] * 4 + [True, False]
+    assert event_rows(fault[:0], "step").dtype == bool  # a mask even of no rows
 
 
 def test_run_log_columns_and_empty_cells(tmp_path: Path) -> None:

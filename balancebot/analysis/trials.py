@@ -84,7 +84,8 @@ def event_rows(fault: np.ndarray, name: str) -> np.ndarray:
     A cell may hold several names separated by ``;`` or spaces, each optionally followed by
     ``:detail`` (``"exit;step"``, ``"ft_stale: 0.03 s"``).
     """
-    return np.array([name in (tok.split(":")[0] for tok in re.split(r"[;\s]+", c)) for c in fault])
+    named = (name in (tok.split(":")[0] for tok in re.split(r"[;\s]+", c)) for c in fault)
+    return np.fromiter(named, dtype=bool, count=len(fault))
 
 
 def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
