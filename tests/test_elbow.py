@@ -1,19 +1,23 @@
 """Elbow changes between the simulated person's events on constructed logs, whose elbow angle is
-known at every tick (``elbow_rad`` = 1.4 − 2 ``cop_x``)."""
+known at every tick (``elbow_rad`` = 1.4 − 2 ``cop_x``), and in the report."""
 
 from __future__ import annotations
 
+import json
 import math
 from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
 import pytest
+from click.testing import CliRunner
 from test_report_cli import write_log
 from test_trials import BWD_KNOTS, FWD_KNOTS, FWD_X, synthetic_log
 
 from balancebot.analysis.elbow import ElbowChange, log_elbow_changes
+from balancebot.analysis.report import elbow_from_logs
 from balancebot.analysis.runlog import read_run_log
+from balancebot.cli.report import report
 
 #: Forward: the person's exit 0.11 s before the CoP leaves the DZ (4.01 s), arrested 4 cm out,
 #: their push, and the resume 0.49 s after the CoP is back in (5.51 s).
@@ -102,3 +106,56 @@ def test_a_log_without_person_events_gives_nothing(tmp_path: Path) -> None:
     assert log_elbow_changes(read_run_log(recorded), META) == []
     borders = synthetic_log(tmp_path / "borders.csv", FWD_KNOTS)
     assert log_elbow_changes(read_run_log(borders), CAMPAIGN_META) == []
+    for log in (recorded, borders):
+        log.with_suffix(".meta.json").write_text(json.dumps(META | {"strategy": "fsa"}))
+    assert elbow_from_logs([recorded, borders]) == {}
+
+
+def _campaign(root: Path) -> Path:
+    """``runs/`` of a tiny campaign: per subject an FSA forward trial with a push, an MBA
+    backward one carried back, and an HWA one that steps; and a recorded session."""
+    runs = root / "runs"
+    runs.mkdir(parents=True)
+    step_knots = [(0.0, 0.0), (1.0, 0.0), (2.005, FWD_X), (3.0, FWD_X + 0.06), (3.5, 0.0)]
+    kinds = {
+        "fsa_1_fwd": (FWD_KNOTS, (), FWD_EVENTS),
+        "mba_1_bwd": (BWD_KNOTS, (), BWD_EVENTS),
+        "hwa_1_fwd": (step_knots, [2.5], [(1.9, "exit")]),
+    }
+    for subject in ("S01", "S02"):
+        for name, (knots, steps, events) in kinds.items():
+            log = synthetic_log(runs / f"{subject}_{name}.csv", knots, steps, events=events)
+            meta = CAMPAIGN_META | {"subject": subject, "strategy": name.split("_")[0]}
+            log.with_suffix(".meta.json").write_text(json.dumps(meta))
+    session = write_log(root / "session" / "log.csv", RECORDED_KNOTS)
+    (session.parent / "meta.json").write_text(json.dumps(META | {"strategy": "fsa"}))
+    return root
+
+
+def test_report_writes_the_elbow_table(tmp_path: Path) -> None:
+    root = _campaign(tmp_path / "campaign")
+    out = tmp_path / "report"
+    result = CliRunner().invoke(report, [str(root), str(root / "session"), "--out", str(out)])
+    assert result.exit_code == 0, result.output
+
+    elbow = json.loads((out / "summary.json").read_text())["elbow"]
+    assert list(elbow) == ["fsa", "mba"]  # HWA stepped, the session has no events
+    assert list(elbow["fsa"]) == ["fwd"] and list(elbow["fsa"]["fwd"]) == ["catch", "own_push"]
+    assert list(elbow["mba"]["bwd"]) == ["catch", "carried"]
+    catch = elbow["fsa"]["fwd"]["catch"]
+    assert catch["n"] == 2 and catch["mean_deg"] == pytest.approx(change_deg(FWD_KNOTS, 3.9, 4.5))
+    assert catch["min_deg"] == pytest.approx(catch["max_deg"])
+
+    table = (out / "table.md").read_text()
+    section = table.split("## Elbow between the person's events")[1]
+    rows = [line for line in section.splitlines() if line.startswith("| ") and "°" not in line]
+    assert rows[0] == "| FSA | FWD | catch (exit → arrest) | 2 | -5.1 | -5.1 – -5.1 |"
+    expected = [
+        ("FSA", "FWD", "catch (exit → arrest)", change_deg(FWD_KNOTS, 3.9, 4.5)),
+        ("FSA", "FWD", "own push (push → resume)", change_deg(FWD_KNOTS, 5.0, 6.0)),
+        ("MBA", "BWD", "catch (exit → arrest)", change_deg(BWD_KNOTS, 1.95, 2.5)),
+        ("MBA", "BWD", "carried (arrest → resume)", change_deg(BWD_KNOTS, 2.5, 3.2)),
+    ]
+    assert rows == [
+        f"| {s} | {d} | {p} | 2 | {v:+.1f} | {v:+.1f} – {v:+.1f} |" for s, d, p, v in expected
+    ]

@@ -80,7 +80,8 @@ def test_write_report(tmp_path: Path) -> None:
 
     data = json.loads((out / "summary.json").read_text())
     assert data == json.loads(json.dumps(summary))
-    assert list(data) == ["config", "results", "sign_tests"] and data["config"]["seed"] == 7
+    assert list(data) == ["config", "results", "sign_tests", "elbow"]
+    assert data["config"]["seed"] == 7 and data["elbow"] == {}  # no elbow changes given
     assert list(data["results"]) == ["fsa", "mba", "hwa"]
     hwa_fwd = data["results"]["hwa"]["fwd"]
     assert list(hwa_fwd) == ["n_trials", "n_success", *INDEX_NAMES]
@@ -101,6 +102,7 @@ def test_write_report(tmp_path: Path) -> None:
     table = (out / "table.md").read_text()
     assert "| FSA | FWD | 9/9 |" in table and "| HWA | FWD | 0/1 | — |" in table
     assert "0.0078 **" in table and "±" in table
+    assert "Elbow" not in table
 
     plots = sorted(p.name for p in (out / "plots").iterdir())
     assert plots == sorted(

@@ -113,6 +113,7 @@ def test_report_of_a_campaign_and_a_run(tmp_path: Path) -> None:
     assert summary["results"]["hwa"]["fwd"]["n_success"] == 0
     assert summary["results"]["fsa"]["bwd"]["n_trials"] == 2
     assert summary["config"]["n_logs"] == 5
+    assert summary["elbow"] == {}  # recorded-like logs: no person events, nothing to say
     assert (out / "table.md").read_text().startswith("# Balance performance per strategy")
     plots = sorted(p.name for p in (out / "plots").iterdir())
     assert plots == sorted(

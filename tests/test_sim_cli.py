@@ -6,10 +6,13 @@ import csv
 import json
 import subprocess
 import sys
+from collections import Counter
 from pathlib import Path
 
 import pytest
+from click.testing import CliRunner
 
+from balancebot.cli.report import report
 from balancebot.runtime.recording import LOG_COLUMNS
 
 TRIAL_COLUMNS = (
@@ -47,7 +50,7 @@ def test_campaign_writes_the_study_files(campaign: Path) -> None:
     for r in rows:  # Δt_out is defined exactly for the successful trials
         assert (r["dt_out_s"] != "") == (r["success"] == "1")
     summary = json.loads((campaign / "summary.json").read_text())
-    assert set(summary) == {"config", "results", "sign_tests"}
+    assert set(summary) == {"config", "results", "sign_tests", "elbow"}
     for strategy in ("hwa", "fsa", "mba"):
         for direction in ("fwd", "bwd"):
             group = summary["results"][strategy][direction]
@@ -84,6 +87,32 @@ def test_the_study_pattern_with_margins_for_the_seed(campaign: Path) -> None:
     assert success["hwa"] <= 1
     forces = [float(r["fmax_x_pct"]) for r in rows if r["strategy"] in ("fsa", "mba")]
     assert max(forces) < 20.0  # a few per cent of body weight
+
+
+def test_sim_and_report_write_the_same_elbow_table(campaign: Path, tmp_path: Path) -> None:
+    """The simulated person's events give every recovered FSA and MBA trial a catch; ``report``
+    on the campaign's logs writes what ``sim`` wrote."""
+    rows = list(csv.DictReader((campaign / "trials.csv").read_text().splitlines()))
+    elbow = json.loads((campaign / "summary.json").read_text())["elbow"]
+    recovered = Counter(
+        (r["strategy"], r["direction"])
+        for r in rows
+        if r["success"] == "1" and r["strategy"] != "hwa"
+    )
+    catches = {
+        (strategy, direction): by_phase["catch"]["n"]
+        for strategy, by_direction in elbow.items()
+        for direction, by_phase in by_direction.items()
+        if strategy != "hwa"
+    }
+    assert catches == recovered
+    section = (campaign / "table.md").read_text().split("## Elbow between the person's events")
+    assert len(section) == 2 and "| FSA | FWD | catch (exit → arrest) |" in section[1]
+
+    done = CliRunner().invoke(report, [str(campaign), "--out", str(tmp_path)])
+    assert done.exit_code == 0, done.output
+    assert json.loads((tmp_path / "summary.json").read_text())["elbow"] == elbow
+    assert (tmp_path / "table.md").read_text().endswith(section[1])
 
 
 def test_bad_settings_are_one_line_and_exit_2(tmp_path: Path) -> None:

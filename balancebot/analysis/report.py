@@ -1,7 +1,9 @@
 """Campaign and session reports: ``trials.csv``, ``summary.json``, ``table.md``, ``plots/``.
 
 The same code serves simulated campaigns (results in memory) and recorded sessions
-(:func:`results_from_logs` on run logs with a meta file beside each).
+(:func:`results_from_logs` on run logs with a meta file beside each). The elbow changes between
+the simulated person's events (:mod:`balancebot.analysis.elbow`) always come from the logs
+(:func:`elbow_from_logs`); a recorded session has none.
 """
 
 from __future__ import annotations
@@ -9,13 +11,19 @@ from __future__ import annotations
 import csv
 import json
 from collections.abc import Iterable, Mapping, Sequence
-from dataclasses import fields
+from dataclasses import asdict, fields
 from pathlib import Path
 from typing import Any
 
 from rich.markup import escape
 from rich.table import Table
 
+from balancebot.analysis.elbow import (
+    PHASE_LABELS,
+    ElbowChange,
+    elbow_stats,
+    log_elbow_changes,
+)
 from balancebot.analysis.indices import (
     INDEX_LABELS,
     INDEX_NAMES,
@@ -29,6 +37,7 @@ from balancebot.analysis.statistics import (
     PairedSignTest,
     paired_sign_tests,
     stars,
+    strategy_order,
     summarize_results,
 )
 from balancebot.analysis.trials import DIRECTIONS, SegmentParams, find_trials, log_trials
@@ -119,6 +128,21 @@ def results_from_logs(
     return results
 
 
+def elbow_from_logs(
+    log_paths: Iterable[Path | str], params: SegmentParams | None = None
+) -> dict[str, list[ElbowChange]]:
+    """Per strategy (each log's meta file names it; display order), the elbow changes of the
+    logs' trials (:func:`~balancebot.analysis.elbow.log_elbow_changes`). Strategies without a
+    change are left out: a log without the person's events (a recorded session) adds none."""
+    found: dict[str, list[ElbowChange]] = {}
+    for log_path in log_paths:
+        meta = read_meta(log_path)
+        _require(meta, ("strategy",), meta_path(log_path))
+        changes = log_elbow_changes(read_run_log(log_path), meta, params)
+        found.setdefault(str(meta["strategy"]), []).extend(changes)
+    return {s: found[s] for s in strategy_order(found) if found[s]}
+
+
 # --- summary ---------------------------------------------------------------------------------
 
 
@@ -126,8 +150,11 @@ def summary_dict(
     results: Sequence[TrialResult],
     config: Mapping[str, object],
     tests: Sequence[PairedSignTest] | None = None,
+    elbow: Mapping[str, Sequence[ElbowChange]] | None = None,
 ) -> dict[str, object]:
-    """The content of ``summary.json`` (None where a value is undefined)."""
+    """The content of ``summary.json`` (None where a value is undefined); ``elbow`` holds
+    ``{strategy: {direction: {phase: {n, mean_deg, min_deg, max_deg}}}}`` of ``elbow``'s
+    changes (empty without)."""
     tests = paired_sign_tests(results) if tests is None else tests
     table = summarize_results(results)
     return {
@@ -157,6 +184,13 @@ def summary_dict(
             }
             for t in tests
         ],
+        "elbow": {
+            strategy: {
+                direction: {phase: asdict(stats) for phase, stats in by_phase.items()}
+                for direction, by_phase in elbow_stats(changes).items()
+            }
+            for strategy, changes in (elbow or {}).items()
+        },
     }
 
 
@@ -197,6 +231,23 @@ def _test_rows(summary: Mapping[str, Any]) -> list[list[str]]:
 
 INDEX_HEADER = ("Strategy", "Direction", "Success", *(INDEX_LABELS[n] for n in INDEX_NAMES))
 TEST_HEADER = ("Index", "Direction", "Strategies", "n", "p (sign test)")
+ELBOW_HEADER = ("Strategy", "Direction", "Phase", "n", "Mean [°]", "Min – max [°]")
+
+
+def _elbow_rows(summary: Mapping[str, Any]) -> list[list[str]]:
+    return [
+        [
+            strategy.upper(),
+            direction.upper(),
+            PHASE_LABELS[phase],
+            str(s["n"]),
+            f"{s['mean_deg']:+.1f}",
+            f"{s['min_deg']:+.1f} – {s['max_deg']:+.1f}",
+        ]
+        for strategy, by_direction in summary.get("elbow", {}).items()
+        for direction, by_phase in by_direction.items()
+        for phase, s in by_phase.items()
+    ]
 
 
 def markdown_table(header: Sequence[str], rows: Sequence[Sequence[str]]) -> list[str]:
@@ -205,7 +256,8 @@ def markdown_table(header: Sequence[str], rows: Sequence[Sequence[str]]) -> list
 
 
 def render_markdown(summary: Mapping[str, object]) -> str:
-    """``table.md``: indices as mean ± std per strategy and direction, then the sign tests."""
+    """``table.md``: indices as mean ± std per strategy and direction, the sign tests, then
+    (when the logs hold the simulated person's events) the elbow changes between them."""
     lines = ["# Balance performance per strategy", ""]
     lines += markdown_table(INDEX_HEADER, _index_rows(summary))
     lines += [
@@ -220,6 +272,18 @@ def render_markdown(summary: Mapping[str, object]) -> str:
         "",
     ]
     lines += markdown_table(TEST_HEADER, _test_rows(summary))
+    elbow = _elbow_rows(summary)
+    if elbow:
+        lines += [
+            "",
+            "## Elbow between the person's events",
+            "",
+            "Change of the elbow angle over each phase of the successful trials, in degrees",
+            "(+ = flexion): n, mean and range. Simulated logs only (the simulated person writes",
+            "the events); carried = back without a push of their own.",
+            "",
+        ]
+        lines += markdown_table(ELBOW_HEADER, elbow)
     return "\n".join(lines) + "\n"
 
 
@@ -280,15 +344,17 @@ def write_report(
     results: list[TrialResult],
     config: dict,
     example_logs: dict[str, Path] | None = None,
+    elbow: Mapping[str, Sequence[ElbowChange]] | None = None,
 ) -> dict[str, object]:
     """Write ``trials.csv``, ``summary.json``, ``table.md`` and ``plots/``; return the summary.
 
     ``example_logs`` maps a strategy to a run log whose example trial is plotted as
-    ``plots/example_<strategy>.png``; every index gets ``plots/box_<index>.png``.
+    ``plots/example_<strategy>.png``; every index gets ``plots/box_<index>.png``. ``elbow``
+    (:func:`elbow_from_logs`) adds the elbow changes per strategy to the summary and the table.
     """
     out_dir = Path(out_dir)
     tests = paired_sign_tests(results)
-    summary = summary_dict(results, config, tests)
+    summary = summary_dict(results, config, tests, elbow)
     write_trials_csv(out_dir / "trials.csv", results)
     write_json_atomic(out_dir / "summary.json", summary)
     (out_dir / "table.md").write_text(render_markdown(summary), encoding="utf-8")

@@ -16,7 +16,12 @@ from pathlib import Path
 
 import click
 
-from balancebot.analysis.report import example_logs, meta_path, results_from_logs
+from balancebot.analysis.report import (
+    elbow_from_logs,
+    example_logs,
+    meta_path,
+    results_from_logs,
+)
 from balancebot.analysis.runlog import REQUIRED_COLUMNS, RunLogError
 from balancebot.analysis.trials import SegmentParams
 from balancebot.core.errors import UsageError
@@ -112,7 +117,7 @@ def report(inputs: tuple[Path, ...], out_dir: Path | None) -> None:
         "n_logs": len(logs),
         "segmentation": asdict(SegmentParams()),
     }
-    summary = write_report(out_dir, results, config, example_logs(logs))
+    summary = write_report(out_dir, results, config, example_logs(logs), elbow_from_logs(logs))
     console = Console()
     console.print(render_table(summary))
     subjects = len({r.subject for r in results})

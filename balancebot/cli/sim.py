@@ -54,7 +54,12 @@ def sim(
     """Run the simulated experiment: calibrate virtual subjects, run every strategy's trials."""
     from rich.console import Console
 
-    from balancebot.analysis.report import example_logs, render_table, write_report
+    from balancebot.analysis.report import (
+        elbow_from_logs,
+        example_logs,
+        render_table,
+        write_report,
+    )
     from balancebot.experiment.campaign import (
         CampaignConfig,
         apply_settings,
@@ -86,6 +91,7 @@ def sim(
         output.results,
         {**campaign_config_dict(config, robot), "wall_s": output.wall_s},
         example_logs(output.logs),
+        elbow_from_logs(output.logs),
     )
     console.print(render_table(summary))
     console.print(f"{len(output.logs)} trials in {output.wall_s:.0f} s; results in {out_dir}")
