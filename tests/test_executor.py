@@ -33,7 +33,7 @@ def cluster() -> Iterator[LocalCluster]:
         n_workers=2,
         threads_per_worker=1,
         processes=True,
-        dashboard_address=":0",  # a free port: no clash with another cluster
+        dashboard_address="127.0.0.1:0",  # a free loopback port: no clash, not on the network
         silence_logs=logging.ERROR,
     ) as local:
         yield local

@@ -201,7 +201,9 @@ def bench_campaign(robot: RobotProfile, trials: int, strategy: str, rounds: int)
                 n_workers=2,
                 threads_per_worker=1,
                 processes=True,
-                dashboard_address=None,  # no dashboard: its periodic updates share the cores
+                # None would still bind the scheduler's HTTP server to 8787 (and warn on stderr
+                # when another cluster holds it); without bokeh there is no dashboard to update
+                dashboard_address="127.0.0.1:0",
                 memory_limit=0,  # no memory monitor polling in the nannies
                 silence_logs=logging.ERROR,
             ) as local,
