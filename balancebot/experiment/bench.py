@@ -7,13 +7,14 @@ these run on are shared and noisy.
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import math
 import os
 import statistics
 import tempfile
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -165,11 +166,37 @@ def _round_ratios(numerators: Sequence[float], denominators: Sequence[float]) ->
     return [n / d for n, d in zip(numerators, denominators, strict=True)]
 
 
+@contextlib.contextmanager
+def _local_cluster() -> Iterator[Executor]:
+    """A Dask LocalCluster of 2 one-thread worker processes on this machine, connected.
+
+    Started anew for each of the bench's Dask rounds: idle, its scheduler, nannies and workers
+    still take about 8 % of one core (heartbeats, system monitors, the workers' profilers),
+    which would slow the pool's rounds and not the cluster's."""
+    from distributed import LocalCluster
+
+    with (
+        LocalCluster(
+            n_workers=2,
+            threads_per_worker=1,
+            processes=True,
+            # None would still bind the scheduler's HTTP server to 8787 (and warn on stderr
+            # when another cluster holds it); without bokeh there is no dashboard to update
+            dashboard_address="127.0.0.1:0",
+            memory_limit=0,  # no memory monitor polling in the nannies
+            silence_logs=logging.ERROR,
+        ) as local,
+        DaskCluster(local.scheduler_address) as dask,
+    ):
+        yield dask
+
+
 def bench_campaign(robot: RobotProfile, trials: int, strategy: str, rounds: int) -> dict:
     """Throughput [trials/s] of the same campaign trials (two virtual subjects, calibrated
     here first) on 1 and on 2 local processes and on a Dask LocalCluster of 2 one-thread
     worker processes, which take turns ``rounds`` times (each round in a rotated order), their
-    workers started and warmed up before the clock starts.
+    workers started and warmed up before the clock starts, and the LocalCluster running only
+    for its own rounds.
 
     ``scaling`` = the median over the rounds of the round's 2-process rate / 1-process rate
     (goal ≥ 1.8), ``efficiency`` = scaling / 2, ``dask_vs_pool`` = the same for the
@@ -180,8 +207,6 @@ def bench_campaign(robot: RobotProfile, trials: int, strategy: str, rounds: int)
     pre-spawn environment (``MALLOC_TRIM_THRESHOLD_``, ``OMP_NUM_THREADS`` …) into the
     environment of the process that starts it (``distributed/nanny.py``), which processes
     forked later would inherit."""
-    from distributed import LocalCluster
-
     if rounds < 1:
         raise ValueError(f"rounds must be at least 1, not {rounds}")
     config = CampaignConfig(subjects=2, trials=math.ceil(trials / 2), strategies=(strategy,))
@@ -196,25 +221,17 @@ def bench_campaign(robot: RobotProfile, trials: int, strategy: str, rounds: int)
     with LocalPool(1) as one, LocalPool(2) as two:
         for pool in (one, two):
             run_ordered(pool, _import_the_simulation, range(2 * pool.workers))  # forked now
-        with (
-            LocalCluster(
-                n_workers=2,
-                threads_per_worker=1,
-                processes=True,
-                # None would still bind the scheduler's HTTP server to 8787 (and warn on stderr
-                # when another cluster holds it); without bokeh there is no dashboard to update
-                dashboard_address="127.0.0.1:0",
-                memory_limit=0,  # no memory monitor polling in the nannies
-                silence_logs=logging.ERROR,
-            ) as local,
-            DaskCluster(local.scheduler_address) as dask,
-        ):
-            executors: list[tuple[str, Executor]] = [("one", one), ("two", two), ("dask", dask)]
-            for r in range(rounds):
-                for name, executor in executors[r % 3 :] + executors[: r % 3]:
-                    rates[name].append(_tasks_per_s(executor, run_trial_job, jobs))
-                for name, pool in (("one", one), ("two", two)):
-                    reference_rates[name].append(_tasks_per_s(pool, reference_task, reference))
+        order = ("one", "two", "dask")
+        for r in range(rounds):
+            for name in order[r % 3 :] + order[: r % 3]:
+                if name == "dask":
+                    with _local_cluster() as dask:
+                        rates[name].append(_tasks_per_s(dask, run_trial_job, jobs))
+                else:
+                    pool = one if name == "one" else two
+                    rates[name].append(_tasks_per_s(pool, run_trial_job, jobs))
+            for name, pool in (("one", one), ("two", two)):
+                reference_rates[name].append(_tasks_per_s(pool, reference_task, reference))
     scaling = _round_ratios(rates["two"], rates["one"])
     on_dask = _round_ratios(rates["dask"], rates["two"])
     machine = _round_ratios(reference_rates["two"], reference_rates["one"])
