@@ -4,7 +4,6 @@ exactly once, with the result it has without the kill)."""
 
 from __future__ import annotations
 
-import logging
 import os
 import signal
 import threading
@@ -21,7 +20,15 @@ from balancebot.cli.app import cli
 from balancebot.core.errors import UsageError
 from balancebot.core.profiles import load_robot
 from balancebot.experiment.campaign import CampaignConfig, CampaignOutput, plan_trials, run_campaign
-from balancebot.experiment.executor import DaskCluster, Executor, LocalPool, run_ordered
+from balancebot.experiment.executor import (
+    CPU_BOUND_DASK,
+    CPU_BOUND_DASK_ENV,
+    DaskCluster,
+    Executor,
+    LocalPool,
+    local_cluster,
+    run_ordered,
+)
 
 ROBOT = load_robot()
 CONFIG = CampaignConfig(subjects=1, trials=3, strategies=("mba",), seed=3, workers=2)
@@ -29,14 +36,28 @@ CONFIG = CampaignConfig(subjects=1, trials=3, strategies=("mba",), seed=3, worke
 
 @pytest.fixture(scope="module")
 def cluster() -> Iterator[LocalCluster]:
-    with LocalCluster(
-        n_workers=2,
-        threads_per_worker=1,
-        processes=True,
-        dashboard_address="127.0.0.1:0",  # a free loopback port: no clash, not on the network
-        silence_logs=logging.ERROR,
-    ) as local:
+    with local_cluster(2) as local:
         yield local
+
+
+def _settings() -> dict[str, object]:
+    import dask
+
+    return {key: dask.config.get(key) for key in CPU_BOUND_DASK}
+
+
+def test_the_local_clusters_workers_run_with_the_cpu_bound_settings(cluster: LocalCluster) -> None:
+    """The settings reach the spawned workers, and the environment variables the README gives
+    for lab workers are what Dask's own parser reads as the same settings."""
+    import dask
+
+    with Client(cluster.scheduler_address) as client:
+        on_workers = client.run(_settings)
+    assert len(on_workers) == 2
+    assert all(settings == CPU_BOUND_DASK for settings in on_workers.values())
+    from_env = dask.config.collect_env(CPU_BOUND_DASK_ENV)
+    with dask.config.set(from_env):
+        assert _settings() == CPU_BOUND_DASK
 
 
 def _campaign(executor: Executor, out: Path, progress=lambda stage, done, total: None):

@@ -8,7 +8,6 @@ these run on are shared and noisy.
 from __future__ import annotations
 
 import contextlib
-import logging
 import math
 import os
 import statistics
@@ -37,7 +36,14 @@ from balancebot.experiment.campaign import (
     subject_meta,
 )
 from balancebot.experiment.cohort import calibrated_profiles, drawn_people, trial_jobs
-from balancebot.experiment.executor import DaskCluster, Executor, InProcess, LocalPool, run_ordered
+from balancebot.experiment.executor import (
+    DaskCluster,
+    Executor,
+    InProcess,
+    LocalPool,
+    local_cluster,
+    run_ordered,
+)
 from balancebot.robot.model import URDF_PATH, base_q_for_handle
 from balancebot.runtime.kinematic_robot import KinematicRobot
 from balancebot.runtime.loop import ControlTick
@@ -167,27 +173,11 @@ def _round_ratios(numerators: Sequence[float], denominators: Sequence[float]) ->
 
 
 @contextlib.contextmanager
-def _local_cluster() -> Iterator[Executor]:
-    """A Dask LocalCluster of 2 one-thread worker processes on this machine, connected.
-
-    Started anew for each of the bench's Dask rounds: idle, its scheduler, nannies and workers
-    still take about 8 % of one core (heartbeats, system monitors, the workers' profilers),
-    which would slow the pool's rounds and not the cluster's."""
-    from distributed import LocalCluster
-
-    with (
-        LocalCluster(
-            n_workers=2,
-            threads_per_worker=1,
-            processes=True,
-            # None would still bind the scheduler's HTTP server to 8787 (and warn on stderr
-            # when another cluster holds it); without bokeh there is no dashboard to update
-            dashboard_address="127.0.0.1:0",
-            memory_limit=0,  # no memory monitor polling in the nannies
-            silence_logs=logging.ERROR,
-        ) as local,
-        DaskCluster(local.scheduler_address) as dask,
-    ):
+def _local_dask() -> Iterator[Executor]:
+    """:func:`~balancebot.experiment.executor.local_cluster` of 2 workers, connected. Started
+    anew for each of the bench's Dask rounds: idle, a cluster still takes some of a core
+    (heartbeats, system monitors), which would slow the pool's rounds and not its own."""
+    with local_cluster(2) as local, DaskCluster(local.scheduler_address) as dask:
         yield dask
 
 
@@ -225,7 +215,7 @@ def bench_campaign(robot: RobotProfile, trials: int, strategy: str, rounds: int)
         for r in range(rounds):
             for name in order[r % 3 :] + order[: r % 3]:
                 if name == "dask":
-                    with _local_cluster() as dask:
+                    with _local_dask() as dask:
                         rates[name].append(_tasks_per_s(dask, run_trial_job, jobs))
                 else:
                     pool = one if name == "one" else two

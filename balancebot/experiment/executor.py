@@ -16,7 +16,9 @@ more than ``distributed.scheduler.allowed-failures`` times, 3 by default, is giv
 
 from __future__ import annotations
 
+import contextlib
 import itertools
+import logging
 import uuid
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
@@ -30,6 +32,22 @@ Task = Callable[[Any], R]
 OnDone = Callable[[int, int], None]  # (tasks done, tasks in all)
 
 CLUSTER_EXTRA = "the cluster extra is not installed: pip install -e '.[cluster]'"
+
+#: Dask settings for processes whose workers run one CPU-bound, pure-Python trial at a time:
+#: no statistical profiler in the workers (it samples the running task's stack every 10 ms,
+#: taking the interpreter lock from it) and the event loops' responsiveness check every second
+#: instead of every 20 ms (in the scheduler, the nannies and the workers). Idle, a LocalCluster
+#: of 2 workers takes about 9 % of one core with Dask's defaults and 3 % with these. Start
+#: lab workers and the scheduler with the same settings (:data:`CPU_BOUND_DASK_ENV`).
+CPU_BOUND_DASK: dict[str, object] = {
+    "distributed.worker.profile.enabled": False,
+    "distributed.admin.tick.interval": "1s",
+}
+#: :data:`CPU_BOUND_DASK` as the environment variables Dask reads at start-up.
+CPU_BOUND_DASK_ENV: dict[str, str] = {
+    "DASK_" + key.upper().replace(".", "__").replace("-", "_"): str(value)
+    for key, value in CPU_BOUND_DASK.items()
+}
 
 
 class Executor:
@@ -114,6 +132,29 @@ class DaskCluster(Executor):
 
     def close(self) -> None:
         self._client.close()
+
+
+@contextlib.contextmanager
+def local_cluster(workers: int = 2) -> Iterator[Any]:
+    """A Dask ``LocalCluster`` of ``workers`` one-thread worker processes on this machine with
+    :data:`CPU_BOUND_DASK`, its HTTP server on a free loopback port (``dashboard_address=None``
+    would still bind the scheduler's to 8787, and warn on stderr when another cluster holds it),
+    without memory monitoring and with its logs silenced below errors."""
+    import dask
+    from distributed import LocalCluster
+
+    with (
+        dask.config.set(CPU_BOUND_DASK),  # the nannies hand this configuration to the workers
+        LocalCluster(
+            n_workers=workers,
+            threads_per_worker=1,
+            processes=True,
+            dashboard_address="127.0.0.1:0",
+            memory_limit=0,
+            silence_logs=logging.ERROR,
+        ) as cluster,
+    ):
+        yield cluster
 
 
 def make_executor(workers: int, cluster: str | None = None) -> Executor:
