@@ -21,7 +21,7 @@ test: lint
 
 bench: $(STAMP)
 	$(BIN)/balancebot bench
-	$(BIN)/balancebot bench --sim
+	$(BIN)/balancebot bench --sim --campaign-trials 16 --rounds 5  # the README's figures
 
 lint: $(STAMP)
 	$(BIN)/ruff check balancebot tests cli.py
