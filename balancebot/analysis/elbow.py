@@ -23,13 +23,14 @@ the whole log up to the stop. A recorded session has no person events and gives 
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Literal
 
 import numpy as np
 
 from balancebot.analysis.runlog import RunLogData
+from balancebot.analysis.statistics import strategy_order
 from balancebot.analysis.trials import (
     DIRECTIONS,
     Direction,
@@ -154,3 +155,23 @@ def elbow_stats(changes: Sequence[ElbowChange]) -> dict[Direction, dict[Phase, E
                     len(values), float(np.mean(values)), min(values), max(values)
                 )
     return table
+
+
+def by_strategy(
+    changes: Iterable[tuple[str, Sequence[ElbowChange]]],
+) -> dict[str, list[ElbowChange]]:
+    """``{strategy: changes}`` of ``(strategy, changes)`` pairs (one per log or trial task),
+    strategies in display order and without a change left out.
+
+    >>> catch = ElbowChange("fwd", "catch", 4.0, 5.0, 9.0)
+    >>> by_strategy([("mba", [catch]), ("fsa", [catch, catch]), ("hwa", [])])
+    ... # doctest: +NORMALIZE_WHITESPACE
+    {'fsa': [ElbowChange(direction='fwd', phase='catch', t_start_s=4.0, t_end_s=5.0,
+    change_deg=9.0), ElbowChange(direction='fwd', phase='catch', t_start_s=4.0, t_end_s=5.0,
+    change_deg=9.0)], 'mba': [ElbowChange(direction='fwd', phase='catch', t_start_s=4.0,
+    t_end_s=5.0, change_deg=9.0)]}
+    """
+    found: dict[str, list[ElbowChange]] = {}
+    for strategy, some in changes:
+        found.setdefault(strategy, []).extend(some)
+    return {s: found[s] for s in strategy_order(found) if found[s]}

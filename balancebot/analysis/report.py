@@ -21,6 +21,7 @@ from rich.table import Table
 from balancebot.analysis.elbow import (
     PHASE_LABELS,
     ElbowChange,
+    by_strategy,
     elbow_stats,
     log_elbow_changes,
 )
@@ -37,7 +38,6 @@ from balancebot.analysis.statistics import (
     PairedSignTest,
     paired_sign_tests,
     stars,
-    strategy_order,
     summarize_results,
 )
 from balancebot.analysis.trials import DIRECTIONS, SegmentParams, find_trials, log_trials
@@ -134,13 +134,15 @@ def elbow_from_logs(
     """Per strategy (each log's meta file names it; display order), the elbow changes of the
     logs' trials (:func:`~balancebot.analysis.elbow.log_elbow_changes`). Strategies without a
     change are left out: a log without the person's events (a recorded session) adds none."""
-    found: dict[str, list[ElbowChange]] = {}
-    for log_path in log_paths:
-        meta = read_meta(log_path)
-        _require(meta, ("strategy",), meta_path(log_path))
-        changes = log_elbow_changes(read_run_log(log_path), meta, params)
-        found.setdefault(str(meta["strategy"]), []).extend(changes)
-    return {s: found[s] for s in strategy_order(found) if found[s]}
+    return by_strategy(_log_elbow_changes(log_path, params) for log_path in log_paths)
+
+
+def _log_elbow_changes(
+    log_path: Path | str, params: SegmentParams | None
+) -> tuple[str, list[ElbowChange]]:
+    meta = read_meta(log_path)
+    _require(meta, ("strategy",), meta_path(log_path))
+    return str(meta["strategy"]), log_elbow_changes(read_run_log(log_path), meta, params)
 
 
 # --- summary ---------------------------------------------------------------------------------

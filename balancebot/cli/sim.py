@@ -55,7 +55,6 @@ def sim(
     from rich.console import Console
 
     from balancebot.analysis.report import (
-        elbow_from_logs,
         example_logs,
         render_table,
         write_report,
@@ -91,7 +90,7 @@ def sim(
         output.results,
         {**campaign_config_dict(config, robot), "wall_s": output.wall_s},
         example_logs(output.logs),
-        elbow_from_logs(output.logs),
+        output.elbow,
     )
     console.print(render_table(summary))
     console.print(f"{len(output.logs)} trials in {output.wall_s:.0f} s; results in {out_dir}")

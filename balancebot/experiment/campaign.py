@@ -26,6 +26,7 @@ from typing import Any
 import numpy as np
 from pydantic import ValidationError
 
+from balancebot.analysis.elbow import ElbowChange, by_strategy, log_elbow_changes
 from balancebot.analysis.indices import SubjectInfo, TrialResult, trial_result
 from balancebot.analysis.runlog import read_run_log
 from balancebot.analysis.trials import SegmentParams, log_trials
@@ -99,10 +100,12 @@ class TrialJob:
 @dataclass(frozen=True)
 class TrialOutput:
     """What a trial task returns: the trial found in its log (none if the person never left the
-    DZ) and, when kept, the log and meta files as ``(file name, bytes)``."""
+    DZ), the elbow's changes between the person's events in it, and, when kept, the log and
+    meta files as ``(file name, bytes)``."""
 
     task: TrialTask
     results: tuple[TrialResult, ...]
+    elbow: tuple[ElbowChange, ...] = ()
     files: tuple[tuple[str, bytes], ...] = ()
 
 
@@ -285,8 +288,9 @@ def run_trial_job(job: TrialJob, observe: Callable[[Plant], Observer] | None = N
             trial_result(log, trial, info, task.strategy, k)
             for k, trial in enumerate(log_trials(log, meta), start=1)
         )
+        elbow = tuple(log_elbow_changes(log, meta))
         files = tuple((p.name, p.read_bytes()) for p in sorted(Path(tmp).iterdir()))
-    return TrialOutput(task, results, files if job.keep_log else ())
+    return TrialOutput(task, results, elbow, files if job.keep_log else ())
 
 
 def _calibrate_task(args: tuple[VirtualSubject, RobotProfile, int]) -> SubjectProfile:
@@ -361,10 +365,14 @@ def plan_trials(config: CampaignConfig) -> list[TrialTask]:
 
 @dataclass
 class CampaignOutput:
+    """The calibrated subjects, the trial logs, their trials' indices and, per strategy, the
+    elbow's changes (as :func:`balancebot.analysis.report.elbow_from_logs` finds them)."""
+
     subjects: list[SubjectProfile] = field(default_factory=list)
     logs: list[Path] = field(default_factory=list)
     results: list[TrialResult] = field(default_factory=list)
     wall_s: float = 0.0
+    elbow: dict[str, list[ElbowChange]] = field(default_factory=dict)
 
 
 def run_campaign(
@@ -402,7 +410,8 @@ def run_campaign(
         ]
         outputs = run_trial_jobs(jobs, executor, runs_dir, progress, observe)
     logs = [runs_dir / t.log_name for t in tasks]
-    return CampaignOutput(subjects, logs, number_results(outputs), time.monotonic() - t0)
+    elbow = by_strategy((output.task.strategy, output.elbow) for output in outputs)
+    return CampaignOutput(subjects, logs, number_results(outputs), time.monotonic() - t0, elbow)
 
 
 def campaign_config_dict(config: CampaignConfig, robot: RobotProfile) -> dict:
