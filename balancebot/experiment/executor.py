@@ -139,7 +139,10 @@ def local_cluster(workers: int = 2) -> Iterator[Any]:
     """A Dask ``LocalCluster`` of ``workers`` one-thread worker processes on this machine with
     :data:`CPU_BOUND_DASK`, its HTTP server on a free loopback port (``dashboard_address=None``
     would still bind the scheduler's to 8787, and warn on stderr when another cluster holds it),
-    without memory monitoring and with its logs silenced below errors."""
+    without memory monitoring and with its logs silenced: closing a LocalCluster can make a
+    worker log "Failed to communicate with scheduler during heartbeat" with a traceback
+    (dask/distributed#7105, open), and what matters to the caller arrives as an exception
+    (the task's own, or ``KilledWorker``)."""
     import dask
     from distributed import LocalCluster
 
@@ -151,7 +154,7 @@ def local_cluster(workers: int = 2) -> Iterator[Any]:
             processes=True,
             dashboard_address="127.0.0.1:0",
             memory_limit=0,
-            silence_logs=logging.ERROR,
+            silence_logs=logging.CRITICAL,
         ) as cluster,
     ):
         yield cluster
