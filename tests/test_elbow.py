@@ -15,7 +15,7 @@ from test_report_cli import write_log
 from test_trials import BWD_KNOTS, FWD_KNOTS, FWD_X, synthetic_log
 
 from balancebot.analysis.elbow import ElbowChange, log_elbow_changes
-from balancebot.analysis.report import elbow_from_logs
+from balancebot.analysis.report import analyse_logs
 from balancebot.analysis.runlog import read_run_log
 from balancebot.cli.report import report
 
@@ -108,7 +108,18 @@ def test_a_log_without_person_events_gives_nothing(tmp_path: Path) -> None:
     assert log_elbow_changes(read_run_log(borders), CAMPAIGN_META) == []
     for log in (recorded, borders):
         log.with_suffix(".meta.json").write_text(json.dumps(META | {"strategy": "fsa"}))
-    assert elbow_from_logs([recorded, borders]) == {}
+    assert analyse_logs([recorded, borders]).elbow == {}
+
+
+def test_a_log_without_a_trial_gives_nothing(tmp_path: Path) -> None:
+    """The CoP never leaves the DZ: no trial, so no event window and no change (a report over
+    sessions of which one has no trial must not fail on it)."""
+    quiet = write_log(tmp_path / "quiet.csv", [(0.0, 0.0), (2.0, 0.01)])
+    assert log_elbow_changes(read_run_log(quiet), META) == []
+    campaign = synthetic_log(tmp_path / "fwd.csv", FWD_KNOTS, events=FWD_EVENTS)
+    for log in (quiet, campaign):
+        log.with_suffix(".meta.json").write_text(json.dumps(META | {"strategy": "fsa"}))
+    assert [c.phase for c in analyse_logs([quiet, campaign]).elbow["fsa"]] == ["catch", "own_push"]
 
 
 def _campaign(root: Path) -> Path:

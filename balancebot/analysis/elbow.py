@@ -77,6 +77,8 @@ class ElbowStats:
 def event_windows(log: RunLogData, trials: Sequence[Trial]) -> list[slice]:
     """Per trial (in time order), the rows whose person events belong to it: from the previous
     trial's end (row 0) to the next trial's exit (the loop's stop, :func:`assisted_rows`)."""
+    if not trials:
+        return []
     starts = [0, *(t.stop for t in trials[:-1])]
     ends = [*(t.start for t in trials[1:]), assisted_rows(log)]
     return [slice(a, b) for a, b in zip(starts, ends, strict=True)]

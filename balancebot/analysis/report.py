@@ -1,9 +1,9 @@
 """Campaign and session reports: ``trials.csv``, ``summary.json``, ``table.md``, ``plots/``.
 
 The same code serves simulated campaigns (results in memory) and recorded sessions
-(:func:`results_from_logs` on run logs with a meta file beside each). The elbow changes between
-the simulated person's events (:mod:`balancebot.analysis.elbow`) always come from the logs
-(:func:`elbow_from_logs`); a recorded session has none.
+(:func:`analyse_logs` on run logs with a meta file beside each), and so do the elbow changes
+between the simulated person's events (:mod:`balancebot.analysis.elbow`; a recorded session has
+none).
 """
 
 from __future__ import annotations
@@ -11,7 +11,7 @@ from __future__ import annotations
 import csv
 import json
 from collections.abc import Iterable, Mapping, Sequence
-from dataclasses import asdict, fields
+from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 from typing import Any
 
@@ -98,19 +98,30 @@ def example_logs(logs: Sequence[Path]) -> dict[str, Path]:
     return found
 
 
-def results_from_logs(
+@dataclass(frozen=True)
+class LogAnalysis:
+    """What the analysis finds in a set of run logs: every trial's indices and, per strategy,
+    the elbow's changes between the simulated person's events (none for recorded sessions)."""
+
+    results: list[TrialResult]
+    elbow: dict[str, list[ElbowChange]]
+
+
+def analyse_logs(
     log_paths: Iterable[Path | str],
     subjects: Mapping[str, SubjectInfo] | None = None,
     params: SegmentParams | None = None,
-) -> list[TrialResult]:
-    """Segment every log and compute each trial's indices.
+) -> LogAnalysis:
+    """Segment every log (read once) and compute each trial's indices and elbow changes.
 
     Each log's meta file (see :func:`meta_path`) names ``subject`` and ``strategy``; the
     subject's ``sex``, ``mass_kg`` and ``height_m`` come from ``subjects[subject]`` when given
     there, else from the meta file. Trials are numbered 1, 2, … per subject and strategy in the
-    order of the logs, then of time.
+    order of the logs, then of time. The elbow changes are grouped by strategy here, from the
+    meta file (:func:`~balancebot.analysis.elbow.log_elbow_changes` does not know it).
     """
     results: list[TrialResult] = []
+    elbow: list[tuple[str, list[ElbowChange]]] = []
     counts: dict[tuple[str, str], int] = {}
     for log_path in log_paths:
         meta = read_meta(log_path)
@@ -125,24 +136,17 @@ def results_from_logs(
         for trial in log_trials(log, meta, params):
             number = counts[subject_id, strategy] = counts.get((subject_id, strategy), 0) + 1
             results.append(trial_result(log, trial, subject, strategy, number))
-    return results
+        elbow.append((strategy, log_elbow_changes(log, meta, params)))
+    return LogAnalysis(results, by_strategy(elbow))
 
 
-def elbow_from_logs(
-    log_paths: Iterable[Path | str], params: SegmentParams | None = None
-) -> dict[str, list[ElbowChange]]:
-    """Per strategy (each log's meta file names it; display order), the elbow changes of the
-    logs' trials (:func:`~balancebot.analysis.elbow.log_elbow_changes`). Strategies without a
-    change are left out: a log without the person's events (a recorded session) adds none."""
-    return by_strategy(_log_elbow_changes(log_path, params) for log_path in log_paths)
-
-
-def _log_elbow_changes(
-    log_path: Path | str, params: SegmentParams | None
-) -> tuple[str, list[ElbowChange]]:
-    meta = read_meta(log_path)
-    _require(meta, ("strategy",), meta_path(log_path))
-    return str(meta["strategy"]), log_elbow_changes(read_run_log(log_path), meta, params)
+def results_from_logs(
+    log_paths: Iterable[Path | str],
+    subjects: Mapping[str, SubjectInfo] | None = None,
+    params: SegmentParams | None = None,
+) -> list[TrialResult]:
+    """The trials' indices of :func:`analyse_logs`."""
+    return analyse_logs(log_paths, subjects, params).results
 
 
 # --- summary ---------------------------------------------------------------------------------
@@ -352,7 +356,7 @@ def write_report(
 
     ``example_logs`` maps a strategy to a run log whose example trial is plotted as
     ``plots/example_<strategy>.png``; every index gets ``plots/box_<index>.png``. ``elbow``
-    (:func:`elbow_from_logs`) adds the elbow changes per strategy to the summary and the table.
+    (:attr:`LogAnalysis.elbow`) adds the elbow changes per strategy to the summary and the table.
     """
     out_dir = Path(out_dir)
     tests = paired_sign_tests(results)

@@ -16,12 +16,7 @@ from pathlib import Path
 
 import click
 
-from balancebot.analysis.report import (
-    elbow_from_logs,
-    example_logs,
-    meta_path,
-    results_from_logs,
-)
+from balancebot.analysis.report import analyse_logs, example_logs, meta_path
 from balancebot.analysis.runlog import REQUIRED_COLUMNS, RunLogError
 from balancebot.analysis.trials import SegmentParams
 from balancebot.core.errors import UsageError
@@ -109,7 +104,8 @@ def report(inputs: tuple[Path, ...], out_dir: Path | None) -> None:
 
     logs = find_logs(inputs)
     out_dir = _out_dir(inputs, out_dir)
-    results = results_from_logs(logs)
+    analysis = analyse_logs(logs)
+    results = analysis.results
     if not results:
         raise UsageError(f"no trial (exit from the DZ) in the {len(logs)} logs")
     config = {
@@ -117,7 +113,7 @@ def report(inputs: tuple[Path, ...], out_dir: Path | None) -> None:
         "n_logs": len(logs),
         "segmentation": asdict(SegmentParams()),
     }
-    summary = write_report(out_dir, results, config, example_logs(logs), elbow_from_logs(logs))
+    summary = write_report(out_dir, results, config, example_logs(logs), analysis.elbow)
     console = Console()
     console.print(render_table(summary))
     subjects = len({r.subject for r in results})

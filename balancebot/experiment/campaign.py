@@ -366,7 +366,7 @@ def plan_trials(config: CampaignConfig) -> list[TrialTask]:
 @dataclass
 class CampaignOutput:
     """The calibrated subjects, the trial logs, their trials' indices and, per strategy, the
-    elbow's changes (as :func:`balancebot.analysis.report.elbow_from_logs` finds them)."""
+    elbow's changes (as :func:`balancebot.analysis.report.analyse_logs` finds them)."""
 
     subjects: list[SubjectProfile] = field(default_factory=list)
     logs: list[Path] = field(default_factory=list)
