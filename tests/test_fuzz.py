@@ -234,7 +234,8 @@ def test_a_robot_field_with_a_random_value_loads_or_is_named(tmp_path: Path, pat
     try:
         load_robot(file)
     except ProfileError as err:
-        assert err.field.startswith(".".join(path)), (err.field, path)
+        named = err.field.split(", ")  # a check across fields names each of them
+        assert any(f.startswith(".".join(path)) for f in named), (err.field, path)
         assert err.problem and str(file) in str(err)
 
 

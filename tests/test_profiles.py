@@ -116,5 +116,6 @@ def test_a_partial_robot_profile_is_laid_over_the_default(tmp_path: Path) -> Non
 def test_the_posture_drift_per_tick_is_checked(tmp_path: Path) -> None:
     """λ = ik.posture_gain × control.dt must be in (0, 1]: 50/s at 10 Hz is 5 per tick."""
     path = _write(tmp_path, "[control]\nrate_hz = 10\n[ik]\nposture_gain = 50\n")
-    with pytest.raises(ProfileError, match=r"posture_gain × control.dt = 5"):
+    with pytest.raises(ProfileError, match=r"posture_gain / control.rate_hz = 5 must") as err:
         load_robot(path)
+    assert err.value.field == "ik.posture_gain, control.rate_hz"

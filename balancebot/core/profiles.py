@@ -240,7 +240,10 @@ class RobotProfile(_Section):
         """The IK's posture drift per tick, λ = ik.posture_gain × control.dt, in (0, 1]."""
         step = self.ik.posture_gain * self.control.dt
         if not 0.0 < step <= 1.0:
-            raise ValueError(f"ik.posture_gain × control.dt = {step:g}: must be in (0, 1]")
+            raise ValueError(  # names both fields: either may be the one to change
+                f"ik.posture_gain, control.rate_hz: the posture step ik.posture_gain / "
+                f"control.rate_hz = {step:g} must be in (0, 1]"
+            )
         return self
 
 
