@@ -13,6 +13,7 @@ from balancebot.analysis.runlog import read_run_log
 from balancebot.cli import run as run_module
 from balancebot.cli.run import DRY_RUN_FT_STALE_S, run_hardware
 from balancebot.core.errors import UsageError
+from balancebot.core.outcomes import Fault
 from balancebot.core.profiles import (
     DEFAULT_ROBOT,
     DEFAULT_SUBJECT,
@@ -45,7 +46,8 @@ def test_dry_run_logs_at_the_control_rate_and_ends_at_rest(tmp_path, monkeypatch
     assert t[-1] >= DURATION_S
     assert np.median(np.diff(t)) == pytest.approx(0.002, rel=0.05)  # 500 Hz
     assert summary.ticks >= 0.8 * 500 * DURATION_S
-    assert summary.reason == "duration" and not summary.faults
+    # the emulated sensor carries no hand force: MBA's pushes are held by the grip check only
+    assert summary.reason == "duration" and set(summary.faults) <= {Fault.GRIP}
     registering = log["mode"] == "register"
     assert registering[0] and t[registering][-1] == pytest.approx(1.2, abs=0.05)
     after = ~registering

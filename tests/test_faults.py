@@ -40,8 +40,10 @@ STALE_S = ROBOT.safety.mocap_stale_s
 #: The control-core faults (frames, drift, wind-up, the stale mirror line), for FSA and MBA.
 SAFETY_FAULTS = (
     "mocap_frame_rotated", "mocap_heading_error", "odometry_drift", "release_after_pull",
-    "reexit_other_edge",
+    "release_while_assisting", "reexit_other_edge",
 )  # fmt: skip
+#: After a release the robot rests within a hold's crossfade and a stop's deceleration.
+REST_BOUND_S = ROBOT.strategy.stiffness_ramp_s + ROBOT.safety.stop_time_s
 #: MBA's push is exactly inward by construction; FSA's spring acts on x_d, whose tracking lag
 #: behind the handle (≈ 1 mm at k_p1 = 1500 N/m) is the only outward remainder.
 OUTWARD_TOLERANCE_N = {"mba": 1e-6, "fsa": 2.0}
@@ -353,14 +355,34 @@ def test_the_faults_command_writes_the_matrix(tmp_path):
 @pytest.mark.parametrize("fault", SAFETY_FAULTS)
 def test_control_core_faults_give_their_expected_outcome(cells, fault: str, strategy: str):
     """No fall caused by a covered fault, no force pushing outward at any tick, the robot at
-    rest within the stop time after a release."""
+    rest within a hold's crossfade and the stop time after a release."""
     cell = cells[fault, strategy]
     assert cell.outcome == cell.expected, (cell.outcome, cell.reason, cell.rest_after_release_s)
     assert cell.outward_N <= OUTWARD_TOLERANCE_N[strategy]
     if cell.expected == "at_rest":
-        assert cell.rest_after_release_s <= ROBOT.safety.stop_time_s
+        assert cell.rest_after_release_s <= REST_BOUND_S
     else:
         assert_no_fall(log_of(cell))
+
+
+def test_without_the_grip_check_mba_pushes_the_empty_handle_on(cells, tmp_path):
+    """The hand lets go while MBA pushes. With the grip check the loop holds within
+    grip_lost_s of the force vanishing and the robot is at rest within the bound; with the
+    check off (a field threshold no push reaches) MBA pushes the empty handle on until the
+    registration residual brings a hold, and the robot is still moving past the bound."""
+    checked = cells["release_while_assisting", "mba"]
+    log = log_of(checked)
+    assert len(events(log, "grip")) > 0
+    unchecked_robot = ROBOT.model_copy(
+        update={"safety": ROBOT.safety.model_copy(update={"grip_field_min_N": 1e9})}
+    )
+    person, subject = first_subject(ROBOT, seed=0)
+    unchecked = run_cell(
+        unchecked_robot, person, subject, "mba", "release_while_assisting", tmp_path / "mba.csv"
+    )
+    assert len(events(log_of(unchecked), "grip")) == 0
+    assert unchecked.outcome == "moving" and unchecked.rest_after_release_s > REST_BOUND_S
+    assert checked.rest_after_release_s < unchecked.rest_after_release_s
 
 
 @pytest.mark.parametrize("known", [IDENTITY, None], ids=["one world", "registered"])

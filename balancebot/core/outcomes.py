@@ -29,6 +29,7 @@ class Fault(StrEnum):
     IK = "ik"  # the whole-body QP failed → stop
     REGISTRATION = "registration"  # refused at start-up → stop; residual in the run → hold
     FORCE_CAP = "force_cap"  # interaction force above the cap → hold
+    GRIP = "grip"  # the strategy pushes and no hand force for safety.grip_lost_s → hold
     TRACKING = "tracking"  # x_d held at a wind-up bound for safety.tracking_hold_s → hold
     MOCAP_STALE = "mocap_stale"  # no new mocap sample for safety.mocap_stale_s → hold
     DRIVER = "driver"  # a driver raised → the drivers' own stop
@@ -36,7 +37,7 @@ class Fault(StrEnum):
 
 
 #: Holds noted as events in the log (a stale mocap is visible in the ``fresh`` column).
-HOLD_EVENTS = frozenset({Fault.FORCE_CAP, Fault.REGISTRATION, Fault.TRACKING})
+HOLD_EVENTS = frozenset({Fault.FORCE_CAP, Fault.GRIP, Fault.REGISTRATION, Fault.TRACKING})
 
 
 @dataclass(frozen=True)

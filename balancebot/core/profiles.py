@@ -134,6 +134,11 @@ class SafetySection(_Section):
     handle_z_max: Positive = 1.3  # m above the floor, highest handle whatever the start
     reach_max: Positive = 0.95  # m, horizontal distance arm base → handle (UR16e reach 0.9 m)
     rest_speed: Positive = 0.01  # m/s (base, hand) and rad/s (joints) below which the robot rests
+    # A strategy's force field (MBA's push) of at least grip_field_min_N while the measured hand
+    # force stays below grip_min_force_N for grip_lost_s = nobody holds the handle → hold
+    grip_min_force_N: Positive = 2.0
+    grip_field_min_N: Positive = 5.0
+    grip_lost_s: Positive = 0.05
 
     @model_validator(mode="after")
     def _height_range(self) -> SafetySection:

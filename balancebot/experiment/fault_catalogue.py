@@ -17,6 +17,7 @@ MOCAP_ROTATED_P = (1.0, 0.0, -1.0, 0.0)  # MVN world in the plant's: turned by �
 MOCAP_HEADING_ERROR_RAD = math.radians(10.0)
 ODOMETRY_DRIFT_RAD_S = math.radians(0.5)
 PULL_ONSET_S, PULL_S, PULL_N = 2.0, 2.0, 60.0  # s of plant time, s, N upward
+LET_GO_DELAY_S = 0.5  # s after the person's loss of balance: the strategy is assisting
 QUIET_ONSET_S = 1.7  # s of plant time: after the 0.4 s bias and the 1.2 s registration motion
 ASSIST_DELAY_S = 0.1  # s after the person's loss of balance (``exit``)
 
@@ -32,7 +33,7 @@ class CellOutcome(StrEnum):
     KILLED = "killed"
     CORRUPT_LOG = "corrupt log"  # sigkill: the log lost lines or the meta its status
     AT_REST = "at_rest"  # person faults: the robot came to rest after the release …
-    MOVING = "moving"  # … or did not, within safety.stop_time_s
+    MOVING = "moving"  # … or did not, within strategy.stiffness_ramp_s + safety.stop_time_s
 
 
 @dataclass(frozen=True)
@@ -135,6 +136,11 @@ FAULTS: dict[str, FaultSpec] = {
             "release_after_pull", "person", "pull", Window("start", PULL_ONSET_S, PULL_S),
             CellOutcome.AT_REST,
             f"the person pulls the handle up with {PULL_N:g} N for {PULL_S:g} s, then lets go",
+        ),
+        FaultSpec(
+            "release_while_assisting", "person", "let_go", Window("exit", LET_GO_DELAY_S),
+            CellOutcome.AT_REST,
+            f"the person lets go of the handle {LET_GO_DELAY_S:g} s after the loss of balance",
         ),
         FaultSpec(
             "reexit_other_edge", "mocap", "script", _assist(3.0), CellOutcome.RECOVERED,

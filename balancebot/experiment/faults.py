@@ -106,19 +106,22 @@ class CellResult:
     joint_margin_min_rad: float  # smallest distance of an arm joint to its limit
     flush_bound_rows: int  # rows in the flush period (sigkill: lost rows must stay below)
     log: str
-    outward_N: float = 0.0  # largest force the setpoint rendered outward of the DZ [N]
+    outward_N: float = 0.0  # largest force rendered outward of the DZ, hand held [N]
     rest_after_release_s: float | None = None  # release → robot at rest (person faults)
 
 
 class _FaultTrials(TrialDriver):
     """A trial driver whose log rows also carry the true hand force and the inject events.
 
-    For the ``person`` faults (the scripted pull) no trial starts: the person stands quietly;
-    while the injection is active the handle carries the pull alone (the hand's coupling
-    replaced by a PULL_N upward force on the grip), then it is let go; done 2 s after."""
+    For the ``person`` faults the hand lets go of the handle, and the cell is done 2 s after:
+    in the scripted pull no trial starts (the person stands quietly; while the injection is
+    active the handle carries the pull alone, the hand's coupling replaced by a PULL_N upward
+    force on the grip, then it is let go); in ``let_go`` a forward trial starts and the hand
+    lets go when the injection begins, while the strategy assists (the person then falls)."""
 
     def __init__(self, plant: Plant, injection: Injection | None, spec: FaultSpec):
-        self._pulling = spec.role == "person"
+        self._pulling = spec.role == "person" and spec.kind == "pull"
+        self._letting_go = spec.role == "person" and spec.kind == "let_go"
         if self._pulling:
             self.plant, self._ended_at, self._n_events = plant, None, 0
         else:
@@ -127,7 +130,7 @@ class _FaultTrials(TrialDriver):
         self.released_t: float | None = None  # plant time the hand let go
 
     def done(self) -> bool:
-        if self._pulling:
+        if self._pulling or self._letting_go:
             return self.released_t is not None and self.plant.t >= self.released_t + 2.0
         return super().done()
 
@@ -139,6 +142,9 @@ class _FaultTrials(TrialDriver):
             active = self._injection.active()  # onset and end events on time
             if self._pulling:
                 self._pull(active)
+            elif self._letting_go and active and self.plant.grip_held:
+                self.plant.release_grip()
+                self.released_t = self.plant.t
             event = ";".join(filter(None, (event, self._injection.pop_events())))
         return values, event
 
@@ -256,11 +262,14 @@ def run_cell(
         injected = [i for i, f in enumerate(log["fault"]) if EVENT_PREFIX + fault in f]
         limits = ROBOT_JOINTS.q_max[ARM]
         arm_q = np.column_stack([log[f"q{i}"] for i in range(1, 7)])
-        assist = log["f_assist"][np.isfinite(log["f_assist"])]
+        # a person fault's hand lets go at the injection: from then on no force reaches a person
+        held = slice(injected[0]) if spec.role == "person" and injected else slice(None)
+        assist = log["f_assist"][held][np.isfinite(log["f_assist"][held])]
         rest_s = _rest_after(recorder, trials.released_t, robot.safety.rest_speed)
         outcome = _outcome(plant, summary, holds)
-        if spec.expect is CellOutcome.AT_REST:
-            at_rest = rest_s is not None and rest_s <= robot.safety.stop_time_s
+        if spec.expect is CellOutcome.AT_REST:  # a hold's crossfade, then a stop's deceleration
+            rest_bound_s = robot.strategy.stiffness_ramp_s + robot.safety.stop_time_s
+            at_rest = rest_s is not None and rest_s <= rest_bound_s
             outcome = CellOutcome.AT_REST if at_rest else CellOutcome.MOVING
         return CellResult(
             fault=fault,

@@ -8,8 +8,8 @@ Only the objects behind the four roles (mocap, wrench source, robot, clock) diff
 
 - mocap stale → ``hold`` around the strategy's current reference (the support the person
   leans on is kept), no new decisions;
-- force above the cap, registration residual above its bound, x_d held at a wind-up bound →
-  ``hold`` around the measured handle;
+- force above the cap, the strategy pushing with no hand force, registration residual above its
+  bound, x_d held at a wind-up bound → ``hold`` around the measured handle;
 - F/T stale, stuck or out of range, IK failure, Ctrl-C → ``stop``: controlled deceleration to
   rest, then the loop ends; a driver error ends the loop at once and the drivers stop the arm
   and the base by their own means (:mod:`balancebot.runtime.runner`); the log is always
@@ -29,6 +29,7 @@ from balancebot.balance.registration import Registration, RegistrationFit, to_ro
 from balancebot.control.admittance import Admittance, Bounds, Measured
 from balancebot.control.base_observer import BaseObserver
 from balancebot.control.dz_edges import inward_normal
+from balancebot.control.grip import GripMonitor
 from balancebot.control.safety import SafetyFilter
 from balancebot.control.setpoints import StiffnessRamp, hold_setpoint
 from balancebot.control.strategies import make_strategy
@@ -81,9 +82,10 @@ class ControlTick:
 
     Holds (mode ``hold``), each entered and left through a crossfade of
     strategy.stiffness_ramp_s (bumpless): mocap stale — around the strategy's current reference
-    (the support the person leans on is kept); force above the cap, registration residual above
-    its bound (also: the hand has left the handle) or x_d held at a wind-up bound for
-    safety.tracking_hold_s — around the measured handle (the robot adds nothing and stays).
+    (the support the person leans on is kept); force above the cap, the strategy pushing with no
+    hand force (:mod:`balancebot.control.grip`), registration residual above its bound (also:
+    the hand has left the handle) or x_d held at a wind-up bound for safety.tracking_hold_s —
+    around the measured handle (the robot adds nothing and stays).
     """
 
     def __init__(
@@ -114,6 +116,7 @@ class ControlTick:
         self._fade = StiffnessRamp(robot.strategy.stiffness_ramp_s)  # level = the hold's weight
         self._hold: Setpoint | None = None
         self._clamped_since: float | None = None
+        self._grip = GripMonitor(robot.safety)
         self._last_clamped = False  # the last admittance step held x_d at a bound
         self._T_W_handle = np.eye(4)  # measured this tick
         self._edge_W: tuple[np.ndarray, np.ndarray] | None = None  # of the cached normal
@@ -245,7 +248,9 @@ class ControlTick:
         self._phase = Mode.STOP
         return Note(Fault.REGISTRATION, refused)
 
-    def _hold_reason(self, balance: BalanceState, target_clamped: bool, t: float) -> Fault | None:
+    def _hold_reason(
+        self, balance: BalanceState, strategy_setpoint: Setpoint, target_clamped: bool, t: float
+    ) -> Fault | None:
         """Why the loop must hold now (None for no reason); see the class doc."""
         if not target_clamped:
             self._clamped_since = None
@@ -253,8 +258,12 @@ class ControlTick:
             self._clamped_since = t
         fit = self.registration.fit
         reg_max_m = self.robot.registration.residual_max_m
+        force_N = math.hypot(*self._wrench_W[:3].tolist())
+        field_W = strategy_setpoint.wrench_extra_W
+        field_N = 0.0 if field_W is None else math.hypot(*field_W[:3].tolist())
         reasons = (
-            (Fault.FORCE_CAP, math.hypot(*self._wrench_W[:3].tolist()) > self.force_cap_N),
+            (Fault.FORCE_CAP, force_N > self.force_cap_N),
+            (Fault.GRIP, self._grip.update(force_N, field_N, t)),
             (Fault.REGISTRATION, self._known_T_W_M is None and fit is not None
              and fit.residual_m > reg_max_m),
             (Fault.TRACKING, self._clamped_since is not None
@@ -323,7 +332,7 @@ class ControlTick:
     ) -> tuple[Setpoint, tuple[Setpoint, float] | None, Mode, Note | None]:
         """``(setpoint, fade, mode, event)`` of the run phase: the strategy, a hold, or a
         crossfade between them (the hold's weight ramps in and out)."""
-        reason = self._hold_reason(balance, self._last_clamped, t)
+        reason = self._hold_reason(balance, strategy_setpoint, self._last_clamped, t)
         holding = self._fade.rising
         if reason is not None and not holding:
             self._hold = hold_setpoint(self._hold_anchor(reason, strategy_setpoint), self.robot)
