@@ -15,7 +15,7 @@ import pytest
 from click.testing import CliRunner
 from distributed import Client, LocalCluster
 
-from balancebot.analysis.report import results_from_logs, write_trials_csv
+from balancebot.analysis.report import analyse_logs, write_trials_csv
 from balancebot.cli.app import cli
 from balancebot.core.errors import UsageError
 from balancebot.core.profiles import load_robot
@@ -81,7 +81,7 @@ def test_local_pool_and_dask_give_identical_trials(
         assert dask.workers == 2
         remote = _campaign(dask, tmp_path)
     assert len(local.results) == CONFIG.trials  # one trial per log
-    assert results_from_logs(local.logs) == local.results  # as `balancebot report` finds them
+    assert analyse_logs(local.logs).results == local.results  # as `balancebot report` finds them
     assert (tmp_path / "trials.csv").read_bytes() == (local_out / "trials.csv").read_bytes()
     assert remote.subjects == local.subjects  # the same calibrated DZ
     names = sorted(p.name for p in (tmp_path / "runs").iterdir())

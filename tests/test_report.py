@@ -11,7 +11,7 @@ from rich.console import Console
 from test_trials import BWD_KNOTS, FWD_KNOTS, FWD_X, synthetic_log
 
 from balancebot.analysis.indices import INDEX_NAMES, SubjectInfo, TrialResult
-from balancebot.analysis.report import render_table, results_from_logs, write_report
+from balancebot.analysis.report import analyse_logs, render_table, write_report
 from balancebot.analysis.runlog import RunLogError
 
 TRIAL_COLUMNS = [
@@ -45,30 +45,30 @@ def _cohort() -> list[TrialResult]:
     return results
 
 
-def test_results_from_logs(tmp_path: Path) -> None:
+def test_indices_from_logs(tmp_path: Path) -> None:
     logs = _recordings(tmp_path)
-    results = results_from_logs([logs["fsa"], logs["hwa"]])
+    results = analyse_logs([logs["fsa"], logs["hwa"]]).results
     assert [(r.strategy, r.direction, r.trial, r.success) for r in results] == [
         ("fsa", "fwd", 1, True), ("fsa", "bwd", 2, True), ("hwa", "fwd", 1, False),
     ]  # fmt: skip
     assert results[0].dt_out_s == pytest.approx(1.5) and results[2].dt_out_s is None
     assert (results[0].subject, results[0].mass_kg) == ("S01", 70.0)
-    heavier = results_from_logs([logs["fsa"]], {"S01": SubjectInfo("S01", "m", 140.0, 1.75)})
+    heavier = analyse_logs([logs["fsa"]], {"S01": SubjectInfo("S01", "m", 140.0, 1.75)}).results
     assert heavier[0].fmax_x_pct == pytest.approx(results[0].fmax_x_pct / 2)
 
 
 def test_missing_meta_is_a_clear_error(tmp_path: Path) -> None:
     log = synthetic_log(tmp_path / "bare.csv", FWD_KNOTS)
     with pytest.raises(RunLogError, match="no meta file"):
-        results_from_logs([log])
+        analyse_logs([log])
     (tmp_path / "bare.meta.json").write_text(json.dumps({"subject": "S01", "strategy": "fsa"}))
     with pytest.raises(RunLogError, match=r"bare\.meta\.json: meta key 'sex' missing"):
-        results_from_logs([log])
+        analyse_logs([log])
 
 
 def test_write_report(tmp_path: Path) -> None:
     logs = _recordings(tmp_path / "rec")
-    results = results_from_logs(logs.values()) + _cohort()
+    results = analyse_logs(logs.values()).results + _cohort()
     summary = write_report(tmp_path / "out", results, {"seed": 7, "k_p1": 900.0}, logs)
     out = tmp_path / "out"
 

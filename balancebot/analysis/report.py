@@ -140,15 +140,6 @@ def analyse_logs(
     return LogAnalysis(results, by_strategy(elbow))
 
 
-def results_from_logs(
-    log_paths: Iterable[Path | str],
-    subjects: Mapping[str, SubjectInfo] | None = None,
-    params: SegmentParams | None = None,
-) -> list[TrialResult]:
-    """The trials' indices of :func:`analyse_logs`."""
-    return analyse_logs(log_paths, subjects, params).results
-
-
 # --- summary ---------------------------------------------------------------------------------
 
 

@@ -315,7 +315,7 @@ def calibrate_subjects(
 
 def number_results(outputs: Sequence[TrialOutput]) -> list[TrialResult]:
     """Every trial of ``outputs`` (in plan order), numbered 1, 2, … per subject and strategy
-    (as :func:`balancebot.analysis.report.results_from_logs` numbers the same logs)."""
+    (as :func:`balancebot.analysis.report.analyse_logs` numbers the same logs)."""
     counts: dict[tuple[str, str], int] = {}
     numbered = []
     for output in outputs:
