@@ -54,11 +54,7 @@ def sim(
     """Run the simulated experiment: calibrate virtual subjects, run every strategy's trials."""
     from rich.console import Console
 
-    from balancebot.analysis.report import (
-        example_logs,
-        render_table,
-        write_report,
-    )
+    from balancebot.analysis.report import example_logs, render_table, write_report
     from balancebot.experiment.campaign import (
         CampaignConfig,
         apply_settings,

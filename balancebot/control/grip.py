@@ -42,5 +42,6 @@ class GripMonitor:
                 self._low_since = None
             elif self._low_since is None:
                 self._low_since = t
+            # 1e-9 s: tick times are float sums, lost_s a whole number of ticks
             self.lost = self._low_since is not None and t - self._low_since >= self.lost_s - 1e-9
         return self.lost

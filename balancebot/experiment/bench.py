@@ -209,18 +209,16 @@ def bench_campaign(robot: RobotProfile, trials: int, strategy: str, rounds: int)
     rates: dict[str, list[float]] = {"one": [], "two": [], "dask": []}
     reference_rates: dict[str, list[float]] = {"one": [], "two": []}
     with LocalPool(1) as one, LocalPool(2) as two:
-        for pool in (one, two):
+        pools = {"one": one, "two": two}
+        for pool in pools.values():
             run_ordered(pool, _import_the_simulation, range(2 * pool.workers))  # forked now
         order = ("one", "two", "dask")
         for r in range(rounds):
             for name in order[r % 3 :] + order[: r % 3]:
-                if name == "dask":
-                    with _local_dask() as dask:
-                        rates[name].append(_tasks_per_s(dask, run_trial_job, jobs))
-                else:
-                    pool = one if name == "one" else two
-                    rates[name].append(_tasks_per_s(pool, run_trial_job, jobs))
-            for name, pool in (("one", one), ("two", two)):
+                started = _local_dask() if name == "dask" else contextlib.nullcontext(pools[name])
+                with started as executor:
+                    rates[name].append(_tasks_per_s(executor, run_trial_job, jobs))
+            for name, pool in pools.items():
                 reference_rates[name].append(_tasks_per_s(pool, reference_task, reference))
     scaling = _round_ratios(rates["two"], rates["one"])
     on_dask = _round_ratios(rates["dask"], rates["two"])
